@@ -1,0 +1,34 @@
+"""``vcnode-app``: the command line. Each subcommand lives in ``app/commands/<name>.py``
+and exposes ``register(cli: typer.Typer) -> None``; heavy imports happen inside the
+command so ``vcnode-app --help`` stays fast."""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+#: modules under ``app.commands`` that register subcommands, in help order
+COMMANDS: tuple[str, ...] = (
+    "generate",
+)
+
+cli = typer.Typer(
+    name="vcnode-app",
+    help="Few-shot system identification with VCNODE: data, training, MPC, evaluation and the explorer.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+for _name in COMMANDS:
+    importlib.import_module(f"app.commands.{_name}").register(cli)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli()
+
+
+if __name__ == "__main__":
+    main()
