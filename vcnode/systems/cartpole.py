@@ -1,0 +1,103 @@
+"""Cart-pole with a continuous force, batched, on Gymnasium's ``CartPole`` equations.
+
+The update is ``gymnasium.envs.classic_control.CartPoleEnv.step`` (Barto, Sutton and
+Anderson's equations, explicit Euler with ``tau = 0.02`` s), vectorised over instances, with
+two changes: the force is the continuous action (clipped to [-10, 10] N) instead of
+``±force_mag``, and nothing terminates (the angle is unbounded, so the pole can swing up).
+
+With F the force, M the cart mass, m the pole mass, l the pole's *half*-length (as in
+Gymnasium) and g gravity:
+
+    temp = (F + m l θ̇² sin θ) / (M + m)
+    θ̈    = (g sin θ − cos θ · temp) / (l (4/3 − m cos² θ / (M + m)))
+    ẍ    = temp − m l θ̈ cos θ / (M + m)
+    x' = x + τ ẋ,  ẋ' = ẋ + τ ẍ,  θ' = θ + τ θ̇,  θ̇' = θ̇ + τ θ̈     (τ = 0.02 s)
+
+State, observation and action (θ = 0 is the pole upright, x grows to the right, a positive
+force pushes the cart to the right, a positive θ leans the pole to the right):
+
+=====  ==========  ========  ==========  ===========================================
+index  state       obs       action      unit
+=====  ==========  ========  ==========  ===========================================
+0      x           x         F           m / m / N, F clipped to [-10, 10]
+1      ẋ           ẋ         –           m/s / m/s
+2      θ           cos θ     –           rad / 1
+3      θ̇           sin θ     –           rad/s / 1
+4      –           θ̇         –           rad/s
+=====  ==========  ========  ==========  ===========================================
+
+Parameters (columns of ``params``, all must be positive and finite): ``g`` gravity in m/s²
+(nominal 9.8), ``m_cart`` in kg (1.0), ``m_pole`` in kg (0.1), ``l`` the pole's half-length
+in m (0.5).
+
+Start states (``mode`` of :meth:`CartPole.initial_state`): ``"swingup"`` (also
+``"default"``) the pole hanging down, θ = π + U(-0.05, 0.05), and x, ẋ, θ̇ ~ U(-0.05, 0.05);
+``"gym"`` all four ~ U(-0.05, 0.05) as ``CartPole-v1.reset`` (upright).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vcnode.systems.base import System
+
+TAU = 0.02
+MAX_FORCE = 10.0
+START_NOISE = 0.05
+
+
+def check_cartpole_params(params: np.ndarray) -> np.ndarray:
+    """Validate parameters (..., 4) as (g, m_cart, m_pole, l); return float64 or raise ValueError."""
+    params = np.asarray(params, dtype=np.float64)
+    if params.shape[-1:] != (4,):
+        raise ValueError(f"cartpole parameters must have a last axis of 4 (g, m_cart, m_pole, l), got {params.shape}")
+    bad = ~(np.isfinite(params) & (params > 0))
+    if np.any(bad):
+        column = int(np.nonzero(bad)[-1][0])
+        value = params[..., column][bad[..., column]].flat[0]
+        raise ValueError(f"cartpole parameter {CartPole.param_names[column]} = {value!r} must be positive and finite")
+    return params
+
+
+class CartPole(System):
+    """Batched continuous-force cart-pole with per-instance g, m_cart, m_pole, l."""
+
+    name = "cartpole"
+    dt = TAU
+    param_names = ("g", "m_cart", "m_pole", "l")
+    nominal = np.array([9.8, 1.0, 0.1, 0.5])
+    state_dim = 4
+    obs_dim = 5
+    action_dim = 1
+    action_low = np.array([-MAX_FORCE])
+    action_high = np.array([MAX_FORCE])
+
+    def initial_state(self, rng: np.random.Generator, n: int, mode: str = "swingup") -> np.ndarray:
+        state = rng.uniform(-START_NOISE, START_NOISE, size=(n, 4))
+        if mode in ("swingup", "default"):
+            state[:, 2] += np.pi
+            return state
+        if mode == "gym":
+            return state
+        raise ValueError(f"unknown start mode {mode!r}; expected 'swingup' or 'gym'")
+
+    def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """Advance E instances by 0.02 s: state (E, 4), action (E, 1) in N, params (E, 4)."""
+        params = check_cartpole_params(params)
+        x, x_dot, theta, theta_dot = np.asarray(state, dtype=np.float64).T
+        g, m_cart, m_pole, half_length = params.T
+        force = np.clip(np.asarray(action, dtype=np.float64)[:, 0], -MAX_FORCE, MAX_FORCE)
+
+        total_mass = m_cart + m_pole
+        pole_mass_length = m_pole * half_length
+        cos, sin = np.cos(theta), np.sin(theta)
+        temp = (force + pole_mass_length * theta_dot**2 * sin) / total_mass
+        theta_acc = (g * sin - cos * temp) / (half_length * (4.0 / 3.0 - m_pole * cos**2 / total_mass))
+        x_acc = temp - pole_mass_length * theta_acc * cos / total_mass
+
+        return np.stack(
+            [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc], axis=1
+        )
+
+    def observe(self, state: np.ndarray) -> np.ndarray:
+        return np.stack([state[:, 0], state[:, 1], np.cos(state[:, 2]), np.sin(state[:, 2]), state[:, 3]], axis=1)
