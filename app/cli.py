@@ -21,6 +21,13 @@ cli = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+@cli.callback()
+def _root() -> None:
+    # A callback keeps `vcnode-app generate ...` a subcommand even while it is the only one.
+    pass
+
+
 for _name in COMMANDS:
     importlib.import_module(f"app.commands.{_name}").register(cli)
 

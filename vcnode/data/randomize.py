@@ -1,0 +1,57 @@
+"""Domain randomisation of physical parameters.
+
+Each parameter is drawn independently from ``N(nominal, (0.3 · nominal)²)`` (the paper's
+"standard deviation of 30 % from the mean values") and redrawn until it lies within
+``[0.4, 1.6] · nominal`` (a truncated normal by rejection, so no draw is ever negative or
+absurd). Systems whose parameters are not "nominal ± spread" bring their own sampler: any
+system with a ``sample_params(rng, n)`` method (the spiral, whose parameters are a random
+matrix W) is asked for its parameters instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vcnode.systems.base import System
+
+#: relative standard deviation of each parameter around its nominal value
+REL_STD = 0.3
+#: accepted interval, as multiples of the nominal value
+TRUNCATE = (0.4, 1.6)
+
+
+def truncated_normal_around(
+    nominal: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    rel_std: float = REL_STD,
+    bounds: tuple[float, float] = TRUNCATE,
+) -> np.ndarray:
+    """Draw ``n`` parameter vectors, shape (n, P), each entry ~ N(nominal, rel_std·|nominal|)
+    redrawn until within ``[bounds[0], bounds[1]] · nominal`` (interval ordered for negative
+    nominals; a zero nominal gives exactly zero)."""
+    if n < 0:
+        raise ValueError(f"n must be non-negative, got {n}")
+    nominal = np.asarray(nominal, dtype=np.float64).reshape(-1)
+    lo = np.minimum(bounds[0] * nominal, bounds[1] * nominal)
+    hi = np.maximum(bounds[0] * nominal, bounds[1] * nominal)
+    std = rel_std * np.abs(nominal)
+    out = rng.normal(nominal, std, size=(n, nominal.size))
+    bad = (out < lo) | (out > hi)
+    while bad.any():
+        cols = np.nonzero(bad)[1]
+        out[bad] = rng.normal(nominal[cols], std[cols])
+        bad = (out < lo) | (out > hi)
+    return out
+
+
+def sample_params(system: System, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Randomised parameters for ``n`` instances of ``system``, shape (n, P) in the order of
+    ``system.param_names``. Uses the system's own ``sample_params(rng, n)`` when it has one."""
+    own = getattr(system, "sample_params", None)
+    if callable(own):
+        return np.asarray(own(rng, n), dtype=np.float64)
+    return truncated_normal_around(system.nominal, n, rng)
+
+
+__all__ = ["REL_STD", "TRUNCATE", "sample_params", "truncated_normal_around"]
