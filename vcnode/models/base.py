@@ -1,0 +1,117 @@
+"""The contract every model honours (VCNODETI, VCNODET, baselines, the oracle).
+
+A model works in *normalised* units (see ``vcnode.data.normalize``); ``Predictor`` converts.
+Subclasses set ``kind`` (their ``registry.MODEL_KINDS`` key), keep their config dataclass in
+``self.config`` (it is saved in the checkpoint and must rebuild the model: ``cls(config)``),
+and implement ``identify``, ``predict`` and ``training_loss``. Every config has at least
+``obs_dim``, ``action_dim`` and ``dt`` fields and ``to_dict()``/``from_dict()`` (checkpoints and
+``Predictor`` read them). Latent models also implement
+``encode``/``decode`` (used by MPC and ``Predictor``).
+
+Window convention (``vcnode.data.windows``): ``x (B, 61, dx)``, ``u (B, 61, du)``; context
+``x[:, :30], u[:, :30]``, current state ``x[:, 30]``, future controls ``u[:, 30:60]``, targets
+``x[:, 31:61]``; ``u[:, t]`` is applied at ``x[:, t]`` and produces ``x[:, t+1]``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+
+@dataclass
+class Identification:
+    """What a model identified from a context window (for the posterior-mean embedding).
+
+    ``d_mean, d_logvar (B, E)``: posterior of the dynamics embedding (E may be 0 for models
+    without one); ``A_d (B, nz, nz)``, ``B_d (B, nz, du)``, ``o_d (B, nz)``: the zero-order-hold
+    discrete latent system ``z_{k+1} = A_d z_k + B_d u_k + o_d`` in normalised units;
+    ``eigenvalues (B, nz)`` complex, of ``A_d``; ``delta, b, o``: the raw head outputs
+    (Euler: ``A = I + delta``), same shapes as ``A_d, B_d, o_d``.
+    """
+
+    d_mean: torch.Tensor
+    d_logvar: torch.Tensor
+    A_d: torch.Tensor
+    B_d: torch.Tensor
+    o_d: torch.Tensor
+    eigenvalues: torch.Tensor
+    delta: torch.Tensor | None = None
+    b: torch.Tensor | None = None
+    o: torch.Tensor | None = None
+
+
+class Model(nn.Module, ABC):
+    """Abstract base of all models; see the module docstring for the contract."""
+
+    kind: ClassVar[str]
+    config: Any
+
+    @abstractmethod
+    def identify(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> Identification:
+        """Identify the system from ``x_ctx (B, N, dx)``, ``u_ctx (B, N, du)``."""
+
+    @abstractmethod
+    def predict(
+        self,
+        x_ctx: torch.Tensor,
+        u_ctx: torch.Tensor,
+        x0: torch.Tensor,
+        u_future: torch.Tensor,
+        samples: int = 0,
+        solver: str = "exact",
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """States after each future control, ``(K, B, H, dx)``, x0 excluded.
+
+        ``x0 (B, dx)`` is the current state, ``u_future (B, H, du)`` the controls applied from
+        it. ``samples=K > 0`` draws K embeddings from the posterior (seeded by ``generator``);
+        ``samples=0`` uses the posterior mean and returns K = 1.
+        """
+
+    @abstractmethod
+    def training_loss(
+        self,
+        x: torch.Tensor,
+        u: torch.Tensor,
+        *,
+        teacher_forcing: float = 0.0,
+        generator: torch.Generator | None = None,
+        noise_std: float = 0.0,
+    ) -> dict[str, torch.Tensor]:
+        """Loss on windows ``x (B, 61, dx)``, ``u (B, 61, du)``: dict with at least
+        ``loss`` (to minimise), ``recon`` and ``kl`` (scalars)."""
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """States ``(..., dx)`` -> latents ``(..., nz)``."""
+        raise NotImplementedError(f"model kind {self.kind!r} has no state encoder")
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """Latents ``(..., nz)`` -> states ``(..., dx)``."""
+        raise NotImplementedError(f"model kind {self.kind!r} has no state decoder")
+
+
+def check_window_inputs(x_ctx: torch.Tensor, u_ctx: torch.Tensor, obs_dim: int, action_dim: int) -> None:
+    """Raise ``ValueError`` with the shapes when a context does not fit the model."""
+    if x_ctx.ndim != 3 or x_ctx.shape[-1] != obs_dim:
+        raise ValueError(f"x_ctx must be (B, N, {obs_dim}); got {tuple(x_ctx.shape)}")
+    if u_ctx.ndim != 3 or u_ctx.shape[:2] != x_ctx.shape[:2] or u_ctx.shape[-1] != action_dim:
+        raise ValueError(
+            f"u_ctx must be (B, N, {action_dim}) matching x_ctx {tuple(x_ctx.shape)}; got {tuple(u_ctx.shape)}"
+        )
+
+
+def sample_embedding(
+    mean: torch.Tensor, logvar: torch.Tensor, samples: int, generator: torch.Generator | None
+) -> torch.Tensor:
+    """Reparameterised draws ``(K, B, E)``; ``samples=0`` returns the mean as ``(1, B, E)``."""
+    if samples < 0:
+        raise ValueError(f"samples must be >= 0, got {samples}")
+    if samples == 0:
+        return mean.unsqueeze(0)
+    eps = torch.randn((samples, *mean.shape), generator=generator, dtype=mean.dtype, device=mean.device)
+    return mean + torch.exp(0.5 * logvar) * eps

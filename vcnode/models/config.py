@@ -1,0 +1,82 @@
+"""Model configuration dataclasses: every field is saved in each checkpoint's ``config.json``.
+
+A config fully determines the architecture, so ``checkpoint.load_checkpoint`` can rebuild the
+model from ``config.json`` alone, and the training-loss weights, so a result can be traced to
+the settings that made it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+@dataclass
+class VCNODETIConfig:
+    """Architecture and loss settings of :class:`vcnode.models.vcnodeti.VCNODETI`."""
+
+    obs_dim: int
+    """dx: size of one (normalised) observation, e.g. 3 for the pendulum (cos θ, sin θ, θ̇)."""
+    action_dim: int
+    """du: size of one (normalised) action; 0 for uncontrolled systems (the spiral)."""
+    dt: float = 0.05
+    """Control / sample period in seconds. The continuous generator is F = Δ/dt."""
+    latent_dim: int = 16
+    """nz: size of the encoded state z, where the dynamics are linear."""
+    embed_dim: int = 16
+    """Size of the dynamics embedding d inferred by the LSTM (prior N(0, I))."""
+    hidden: int = 128
+    """Width of every hidden layer of the encoder, decoder and phi_dynamics MLPs."""
+    hidden_layers: int = 4
+    """Number of hidden layers of those MLPs (the paper: 4 of 128, ReLU)."""
+    lstm_hidden: int = 32
+    """Hidden size per direction of the bidirectional LSTM dynamics encoder."""
+    lstm_layers: int = 2
+    """Number of stacked bidirectional LSTM layers."""
+    rank_one: bool = False
+    """If true, Δ = r vᵀ (heads predict r, v ∈ R^nz), so the Euler matrix is A = I + r vᵀ."""
+    phi_dynamics: bool = True
+    """If true, the sampled d passes through an MLP (hidden_layers × hidden) before the heads."""
+    delta_init_scale: float = 0.01
+    """Initial weight scale of the Δ head, so that A ≈ I (a stable start) before training."""
+    context_len: int = 30
+    """N: observed (x, u) pairs that identify the system (window steps 0..N-1)."""
+    horizon: int = 30
+    """H: predicted steps after the current state x[N] (window length = N + H + 1)."""
+    beta: float = 1e-5
+    """Weight of KL(q(d|context) ‖ N(0, I)) (nats, summed over d) against the per-element MSE.
+
+    ``recon`` is a mean over n ≈ 45·dx predicted elements per window, so ``beta = 2σ²/n`` is the
+    ELBO with a Gaussian likelihood of std σ (normalised units): 1e-5 ↔ σ ≈ 0.026; 1e-3 ↔
+    σ ≈ 0.26, which over-weights the prior and lets the posterior collapse."""
+    autoencoder_weight: float = 1.0
+    """Weight of the autoencoding term MSE(dec(enc(x)), x) over all 61 window states."""
+    latent_weight: float = 0.0
+    """Weight of MSE(predicted z_t, enc(x_t)) on the rolled-out steps (0 = off); enc(x_t) is
+    detached, so this pulls predicted latents onto the encodings (what latent MPC assumes)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict of every field."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls: type[T], data: dict[str, Any]) -> T:
+        """Inverse of :meth:`to_dict`. Unknown keys raise ``ValueError`` naming them."""
+        return config_from_dict(cls, data)
+
+
+def config_from_dict(cls: type[T], data: dict[str, Any]) -> T:
+    """Build dataclass ``cls`` from ``data``; unknown or missing required keys raise ``ValueError``."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}: expected a JSON object, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown field(s) {unknown}")
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise ValueError(f"{cls.__name__}: {exc}") from None

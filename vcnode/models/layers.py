@@ -1,0 +1,46 @@
+"""Network building blocks: the MLP and the bidirectional-LSTM dynamics encoder."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class MLP(nn.Sequential):
+    """``hidden_layers`` Linear+ReLU layers of width ``hidden``, then a linear output layer.
+
+    Input (..., in_dim) -> output (..., out_dim). The paper's encoder, decoder and
+    phi_dynamics networks are ``MLP(in, out, hidden=128, hidden_layers=4)``.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: int = 128, hidden_layers: int = 4) -> None:
+        layers: list[nn.Module] = []
+        width = in_dim
+        for _ in range(hidden_layers):
+            layers += [nn.Linear(width, hidden), nn.ReLU()]
+            width = hidden
+        layers.append(nn.Linear(width, out_dim))
+        super().__init__(*layers)
+        self.in_dim = in_dim
+        self.out_dim = out_dim
+
+
+class DynamicsEncoder(nn.Module):
+    """Bidirectional LSTM over a context sequence -> Gaussian posterior over the embedding d.
+
+    ``forward(seq (B, N, in_dim)) -> (mean (B, embed_dim), logvar (B, embed_dim))``.
+    The last layer's final hidden states of the forward and backward directions
+    (2 · hidden) are mapped linearly to the mean and the log-variance.
+    """
+
+    def __init__(self, in_dim: int, embed_dim: int, hidden: int = 32, layers: int = 2) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(in_dim, hidden, num_layers=layers, batch_first=True, bidirectional=True)
+        self.to_stats = nn.Linear(2 * hidden, 2 * embed_dim)
+        self.embed_dim = embed_dim
+
+    def forward(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        _, (h_n, _) = self.lstm(seq)  # h_n: (layers * 2, B, hidden)
+        summary = torch.cat([h_n[-2], h_n[-1]], dim=-1)  # last layer: forward, backward
+        mean, logvar = self.to_stats(summary).chunk(2, dim=-1)
+        return mean, logvar

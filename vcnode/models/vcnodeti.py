@@ -1,0 +1,184 @@
+"""VCNODETI: variational controlled neural ODE for time-invariant dynamics (the paper's Sec. 3.1).
+
+Pipeline (normalised units; N context pairs, H future controls)::
+
+    z_1..z_N      = φ_enc(x_1..x_N)                       MLP dx -> nz (4 × 128, ReLU)
+    μ_d, logσ²_d  = BiLSTM((z, u)_1..N)                   2 layers, 32 per direction
+    d             ~ N(μ_d, σ²_d)                          reparameterised; prior N(0, I)
+    d             = φ_dynamics(d)                         optional MLP (4 × 128)
+    Δ, B, o       = heads(d)                              Δ full or rank one r vᵀ
+    z_{N+1..N+H}  = ODESolve(z_N = φ_enc(x0), F=Δ/dt, G=B/dt, c=o/dt, u_{N..N+H-1})
+    x_t           = φ_dec(z_t)                            MLP nz -> dx (4 × 128, ReLU)
+
+The deviation Δ is the forward-Euler deviation from identity: the Euler discrete matrix is
+``A = I + Δ``, the continuous generator ``F = Δ/dt``, and the zero-order-hold matrices
+``[A_d B_d o_d] = expm([[F, G, c], [0, 0, 0]]·dt)`` (``latent.py``) are what ``identify`` returns
+and MPC plans with. Controls are not encoded (B acts on the normalised action directly).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import torch
+from torch import nn
+
+from vcnode.models.base import Identification, Model, check_window_inputs, sample_embedding
+from vcnode.models.config import VCNODETIConfig
+from vcnode.models.latent import LatentHeads, LatentSystem, eigenvalues, zoh_discretise
+from vcnode.models.layers import MLP, DynamicsEncoder
+from vcnode.models.solvers import matvec, rollout
+
+
+class VCNODETI(Model):
+    """Variational controlled neural ODE, time-invariant (see the module docstring).
+
+    ``identify(x_ctx (B,N,dx), u_ctx (B,N,du)) -> Identification`` (A_d etc. for the mean d).
+    ``predict(x_ctx, u_ctx, x0 (B,dx), u_future (B,H,du), samples=K, solver) -> (K,B,H,dx)``.
+    ``training_loss(x (B,N+H+1,dx), u (B,N+H+1,du), *, teacher_forcing, generator, noise_std)``.
+
+    A is the discrete-time forward-Euler matrix ``A = I + Δ``; the continuous-time generator is
+    ``F = Δ/dt``; zero-order hold gives ``A_d = e^{F dt} = e^{Δ}`` (and ``B_d``, ``o_d`` from the
+    same block matrix exponential).
+    """
+
+    kind: ClassVar[str] = "vcnodeti"
+
+    def __init__(self, config: VCNODETIConfig) -> None:
+        super().__init__()
+        self.config = config
+        c = config
+        self.encoder = MLP(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
+        self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)
+        self.dynamics_encoder = DynamicsEncoder(c.latent_dim + c.action_dim, c.embed_dim, c.lstm_hidden, c.lstm_layers)
+        self.phi_dynamics = MLP(c.embed_dim, c.embed_dim, c.hidden, c.hidden_layers) if c.phi_dynamics else nn.Identity()
+        self.heads = LatentHeads(c.embed_dim, c.latent_dim, c.action_dim, c.rank_one, c.delta_init_scale)
+
+    # --- parts -----------------------------------------------------------------------------
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """States (..., dx) -> latents (..., nz)."""
+        return self.encoder(x)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """Latents (..., nz) -> states (..., dx)."""
+        return self.decoder(z)
+
+    def posterior(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """q(d | context): ``(mean (B,E), logvar (B,E))`` from the encoded context."""
+        check_window_inputs(x_ctx, u_ctx, self.config.obs_dim, self.config.action_dim)
+        return self._posterior_from_latents(self.encoder(x_ctx), u_ctx)
+
+    def _posterior_from_latents(self, z_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.dynamics_encoder(torch.cat([z_ctx, u_ctx], dim=-1))
+
+    def system(self, d: torch.Tensor) -> LatentSystem:
+        """Embedding d (..., E) -> latent system with ``delta (..., nz, nz)``, ``b``, ``o``."""
+        delta, b, o = self.heads(self.phi_dynamics(d))
+        return LatentSystem(delta, b, o, self.config.dt)
+
+    # --- public contract -------------------------------------------------------------------
+    def identify(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> Identification:
+        mean, logvar = self.posterior(x_ctx, u_ctx)
+        sys = self.system(mean)
+        disc = zoh_discretise(sys)
+        return Identification(mean, logvar, disc.A_d, disc.B_d, disc.o_d, eigenvalues(disc.A_d), sys.delta, sys.b, sys.o)
+
+    def predict(
+        self,
+        x_ctx: torch.Tensor,
+        u_ctx: torch.Tensor,
+        x0: torch.Tensor,
+        u_future: torch.Tensor,
+        samples: int = 0,
+        solver: str = "exact",
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """States after each future control, ``(K, B, H, dx)``; ``samples=0`` -> posterior mean, K=1."""
+        c = self.config
+        mean, logvar = self.posterior(x_ctx, u_ctx)
+        batch = mean.shape[0]
+        if x0.shape != (batch, c.obs_dim):
+            raise ValueError(f"x0 must be ({batch}, {c.obs_dim}); got {tuple(x0.shape)}")
+        if u_future.ndim != 3 or u_future.shape[0] != batch or u_future.shape[-1] != c.action_dim:
+            raise ValueError(f"u_future must be ({batch}, H, {c.action_dim}); got {tuple(u_future.shape)}")
+        d = sample_embedding(mean, logvar, samples, generator)  # (K, B, E)
+        k = d.shape[0]
+        sys = self.system(d).flatten_samples()
+        z0 = self.encoder(x0).repeat(k, 1)
+        z = rollout(sys, z0, u_future.repeat(k, 1, 1), solver)  # (K·B, H, nz)
+        return self.decoder(z).reshape(k, batch, u_future.shape[1], c.obs_dim)
+
+    def training_loss(
+        self,
+        x: torch.Tensor,
+        u: torch.Tensor,
+        *,
+        teacher_forcing: float = 0.0,
+        generator: torch.Generator | None = None,
+        noise_std: float = 0.0,
+    ) -> dict[str, torch.Tensor]:
+        """Negative ELBO (per element) on windows ``x (B, T, dx)``, ``u (B, T, du)``, T = N+H+1.
+
+        - Inputs: x plus N(0, noise_std²) noise (augmentation; targets stay clean; u is exact).
+        - Context: the (noisy) encoded ``x[:, :N]`` with ``u[:, :N]`` -> q(d); one reparameterised d
+          per window; ``kl`` = KL(q ‖ N(0, I)) summed over d, averaged over windows.
+        - Rollout: per window a start ``s ~ U{0..N}`` (``generator``); the latent recurrence (ZOH,
+          the ``exact`` solver: one ``matrix_exp`` per window) runs from ``z_s = enc(x_s)`` through
+          step T-1; after the start each next latent is, with probability ``teacher_forcing``
+          (per step and window), replaced by the encoded true state. Vectorised: before ``s``
+          the true encodings are carried and masked out of the loss.
+        - ``recon``: MSE of the decoded predictions against ``x[:, s+1:T]`` (the Gaussian
+          log-likelihood with fixed variance up to scale and constant).
+        - ``autoencoder``: MSE(dec(enc(x_t)), x_t) on the states outside the rollout (t <= s),
+          which keeps the latent decodable; with ``recon`` it is one decoder pass over T
+          latents per window (the states' distribution does not depend on t, so this random
+          subset costs nothing extra and covers the same states).
+        - ``latent``: MSE(predicted z_t, enc(x_t)) over the rolled-out steps.
+        - ``loss = recon + beta·kl + autoencoder_weight·autoencoder + latent_weight·latent``.
+        """
+        c = self.config
+        n, total = c.context_len, c.context_len + c.horizon + 1
+        if x.ndim != 3 or x.shape[1] != total or x.shape[2] != c.obs_dim:
+            raise ValueError(f"x must be (B, {total}, {c.obs_dim}); got {tuple(x.shape)}")
+        if u.shape != (x.shape[0], total, c.action_dim):
+            raise ValueError(f"u must be ({x.shape[0]}, {total}, {c.action_dim}); got {tuple(u.shape)}")
+        if not 0.0 <= teacher_forcing <= 1.0:
+            raise ValueError(f"teacher_forcing must be in [0, 1], got {teacher_forcing}")
+        batch, device, dtype = x.shape[0], x.device, x.dtype
+
+        x_in = x
+        if noise_std > 0:
+            x_in = x + noise_std * torch.randn(x.shape, generator=generator, dtype=dtype, device=device)
+        z_true = self.encoder(x_in)  # (B, T, nz)
+        mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n])
+        d = sample_embedding(mean, logvar, 1, generator)[0]
+        disc = zoh_discretise(self.system(d))
+
+        start = torch.randint(0, n + 1, (batch,), generator=generator, device=device)
+        steps = torch.arange(1, total, device=device)  # predicted time indices 1..T-1
+        predicted = steps.unsqueeze(0) > start.unsqueeze(1)  # (B, T-1): inside the rollout
+        forced = torch.rand((batch, total - 1), generator=generator, device=device) < teacher_forcing
+        use_true = (~predicted) | forced  # where the *next input* is the true encoding
+
+        drive = torch.einsum("bij,bkj->bki", disc.B_d, u[:, : total - 1]) + disc.o_d.unsqueeze(1)
+        z = z_true[:, 0]
+        preds = []
+        for t in range(total - 1):
+            z_next = matvec(disc.A_d, z) + drive[:, t]
+            preds.append(z_next)
+            z = torch.where(use_true[:, t : t + 1], z_true[:, t + 1], z_next)
+        z_pred = torch.stack(preds, dim=1)  # (B, T-1, nz)
+
+        # One decoder pass over T latents per window: the prediction where the rollout runs
+        # (t > s, scored by ``recon``), the encoded true state elsewhere (t <= s, ``autoencoder``).
+        mask = predicted.unsqueeze(-1)
+        z_dec = torch.cat([z_true[:, :1], torch.where(mask, z_pred, z_true[:, 1:])], dim=1)
+        sq_err = (self.decoder(z_dec) - x) ** 2  # (B, T, dx)
+        w_pred = torch.cat([predicted.new_zeros(batch, 1), predicted], dim=1).to(dtype).unsqueeze(-1)
+        recon = (sq_err * w_pred).sum() / (w_pred.sum() * c.obs_dim)
+        autoencoder = (sq_err * (1.0 - w_pred)).sum() / ((1.0 - w_pred).sum() * c.obs_dim)
+        weight = predicted.to(dtype).unsqueeze(-1)
+        latent = ((z_pred - z_true[:, 1:].detach()) ** 2 * weight).sum() / (weight.sum() * c.latent_dim)
+        kl = (0.5 * (mean**2 + logvar.exp() - 1.0 - logvar)).sum(-1).mean()
+        loss = recon + c.beta * kl + c.autoencoder_weight * autoencoder + c.latent_weight * latent
+        return dict(loss=loss, recon=recon, kl=kl, autoencoder=autoencoder, latent=latent)
