@@ -21,6 +21,7 @@ from vcnode.models.cnode import CNODE, CNODEConfig, linearise_field, ode_step, r
 from vcnode.models.cnode_vae import CNODEVAE, CNODEVAEConfig
 from vcnode.models.latent import zoh_discretise
 from vcnode.models.oracle import Oracle, OracleConfig
+from vcnode.models.predictor import Predictor
 from vcnode.models.registry import MODEL_KINDS, build_model
 from vcnode.models.solvers import rollout
 
@@ -137,6 +138,19 @@ def test_checkpoint_round_trip_predicts_identically(kind, tmp_path):
         ia = m.identify(x[:, :30], u[:, :30], **extra(kind, p))
         ib = loaded.model.identify(x[:, :30], u[:, :30], **extra(kind, p))
     assert torch.equal(ia.A_d, ib.A_d) and torch.equal(ia.B_d, ib.B_d)
+    # the raw-units front end works on the loaded model (the oracle needs params it cannot pass)
+    pred = Predictor(loaded)
+    x_raw, u_raw = norms["x"].inverse(x.numpy()), norms["u"].inverse(u.numpy())
+    if kind == "oracle":
+        with pytest.raises(ValueError, match="needs params"):
+            pred.identify(x_raw[:, :30], u_raw[:, :30])
+        return
+    ident = pred.identify(x_raw[:, :30], u_raw[:, :30])
+    nz = 3 if kind == "cnode" else 6
+    assert ident.A_d.shape == (4, nz, nz) and ident.eigenvalues.shape == (4, nz)
+    raw = pred.predict(x_raw[:, :30], u_raw[:, :30], x_raw[:, 30], u_raw[:, 30:60])
+    assert raw.shape == (1, 4, 30, 3)
+    assert np.allclose(norms["x"].transform(raw), m.predict(*args)[0:1].detach().numpy(), atol=1e-5)
 
 
 # --- CNODE-only ------------------------------------------------------------------------------

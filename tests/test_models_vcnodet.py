@@ -15,6 +15,7 @@ from vcnode.data.windows import make_windows
 from vcnode.models.base import Identification
 from vcnode.models.checkpoint import load_checkpoint, save_checkpoint
 from vcnode.models.latent import zoh_discretise
+from vcnode.models.predictor import Predictor
 from vcnode.models.registry import MODEL_KINDS, build_model
 from vcnode.models.vcnodet import VCNODET, VCNODETConfig, gaussian_kl
 
@@ -175,6 +176,14 @@ def test_checkpoint_round_trip_predicts_identically(tmp_path):
             b = loaded.model.predict(*args, samples=samples, generator=torch.Generator().manual_seed(3))
             assert torch.equal(a, b)
         assert torch.equal(m.identify(*args[:2]).A_d, loaded.model.identify(*args[:2]).A_d)
+        mean = m.predict(*args)
+    # and through the raw-units front end
+    pred = Predictor(loaded)
+    x_raw, u_raw = norms["x"].inverse(x.numpy()), norms["u"].inverse(u.numpy())
+    ident = pred.identify(x_raw[:, :30], u_raw[:, :30])
+    assert ident.A_d.shape == (8, 6, 6) and ident.d_std.shape == (8, 4) and (ident.d_std > 0).all()
+    raw = pred.predict(x_raw[:, :30], u_raw[:, :30], x_raw[:, 30], u_raw[:, 30:60])
+    assert np.allclose(norms["x"].transform(raw), mean.numpy(), atol=1e-5)
 
 
 def test_bad_inputs_raise_one_clear_error():

@@ -17,8 +17,9 @@ posterior sees ``x_{≤t}`` and the prior ``x_{<t}``)::
 
 ``h_{t-1}`` already holds ``z_{t-1}`` and ``u_{t-1}``, the inputs of step t, so the prior predicts
 the step's dynamics from the whole past, and the posterior additionally sees its outcome ``z_t``
-(the current input). The brief's ``q(d_t | h_{t-1}, z_t, u_t)`` stepping ``z_t -> z_{t+1}`` holds
-exactly the information of this prior; here the posterior is a true inference network.
+(the current input). (A "posterior" ``q(d_t | h_{t-1}, z_t, u_t)`` driving ``z_t -> z_{t+1}`` would
+hold exactly the information of this prior and never see its step's outcome; indexed as here, the
+posterior is a true inference network and the KL a real bound term.)
 
 - ``training_loss``: the per-step VRNN bound over the window,
   ``Σ_t KL(q_t ‖ p_t) + reconstruction of x_t`` (see :meth:`VCNODET.training_loss`).
@@ -341,9 +342,10 @@ class VCNODET(Model):
 
         - Inputs: x plus N(0, noise_std²) noise (targets stay clean).
         - :meth:`filter` over the whole window with reparameterised posterior draws (steps by
-          ``train_solver``). The step input is the encoded true state for t ≤ N (context and current state:
-          always observed, as in ``predict``); after it, with probability ``teacher_forcing`` per
-          step and window, else the model's own prediction (``h`` follows the same input).
+          ``train_solver``). The step input is the encoded true state for t ≤ N (context and
+          current state: always observed, as in ``predict``); after it, with probability
+          ``teacher_forcing`` per step and window, else the model's own prediction (``h`` follows
+          the same input).
         - ``recon``: MSE of dec(ẑ_t) against x_t over t = 1..T-1 (the bound's likelihood term);
           ``future``: the same on t > N only (monitoring).
         - ``kl``: Σ_t KL(q(d_t | h_{t-1}, z_t) ‖ p(d_t | h_{t-1})), nats per window, mean over windows.
