@@ -17,12 +17,14 @@ from vcnode.data.normalize import MinMaxNormalizer
 from vcnode.data.windows import make_windows
 from vcnode.models.base import Identification
 from vcnode.models.checkpoint import load_checkpoint, save_checkpoint
-from vcnode.models.cnode import CNODE, CNODEConfig, linearise_field, ode_step, rollout_masks
+from vcnode.models.cnode import CNODE, CNODEConfig
 from vcnode.models.cnode_vae import CNODEVAE, CNODEVAEConfig
 from vcnode.models.latent import zoh_discretise
+from vcnode.models.neural_field import linearise_field, ode_step
 from vcnode.models.oracle import Oracle, OracleConfig
 from vcnode.models.predictor import Predictor
 from vcnode.models.registry import MODEL_KINDS, build_model
+from vcnode.models.rollout_loss import rollout_masks
 from vcnode.models.solvers import rollout
 
 torch.set_num_threads(1)
@@ -221,7 +223,7 @@ def test_cnode_vae_prediction_continues_the_latent_trajectory_of_the_context():
     m = make("cnode_vae", field_init_scale=3.0)
     with torch.no_grad():
         mean, _ = m.posterior(x[:, :30], u[:, :30])
-        from vcnode.models.cnode import rollout_field
+        from vcnode.models.neural_field import rollout_field
 
         z = rollout_field(m.vector_field, mean, torch.cat([u[:, :30], u[:, 30:40]], 1), 0.05, "rk4")
         pred = m.predict(x[:, :30], u[:, :30], x[:, 30], u[:, 30:40])
@@ -242,7 +244,7 @@ def test_cnode_vae_identify_linearises_at_the_current_latent():
     m = make("cnode_vae", field_init_scale=3.0)
     with torch.no_grad():
         ident = m.identify(x[:, :30], u[:, :30])
-        from vcnode.models.cnode import rollout_field
+        from vcnode.models.neural_field import rollout_field
 
         z_now = rollout_field(m.vector_field, ident.d_mean, u[:, :30], 0.05, "rk4")[:, -1]
         ref = zoh_discretise(linearise_field(m.vector_field, z_now, u[:, 29], 0.05))

@@ -8,6 +8,11 @@ and implement ``identify``, ``predict`` and ``training_loss``. Every config has 
 ``Predictor`` read them). Latent models also implement
 ``encode``/``decode`` (used by MPC and ``Predictor``).
 
+Shared by the models: :class:`SavedConfig` (``to_dict``/``from_dict`` of a config dataclass),
+the input checks :func:`check_window_inputs`, :func:`check_future_inputs`, :func:`check_window`,
+:func:`identification_of`, :func:`sample_embedding`, :func:`add_input_noise` and
+:func:`standard_normal_kl`.
+
 Window convention (``vcnode.data.windows``): ``x (B, 61, dx)``, ``u (B, 61, du)``; context
 ``x[:, :30], u[:, :30]``, current state ``x[:, 30]``, future controls ``u[:, 30:60]``, targets
 ``x[:, 31:61]``; ``u[:, t]`` is applied at ``x[:, t]`` and produces ``x[:, t+1]``.
@@ -15,12 +20,18 @@ Window convention (``vcnode.data.windows``): ``x (B, 61, dx)``, ``u (B, 61, du)`
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import torch
 from torch import nn
+
+from vcnode.models.config import config_from_dict
+from vcnode.models.latent import LatentSystem, eigenvalues, zoh_discretise
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -43,6 +54,19 @@ class Identification:
     delta: torch.Tensor | None = None
     b: torch.Tensor | None = None
     o: torch.Tensor | None = None
+
+
+class SavedConfig:
+    """Mixin for a model's config dataclass: ``to_dict``/``from_dict`` as checkpoints use them."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict of every field."""
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls: type[T], data: dict[str, Any]) -> T:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        return config_from_dict(cls, data)
 
 
 class Model(nn.Module, ABC):
@@ -115,3 +139,43 @@ def sample_embedding(
         return mean.unsqueeze(0)
     eps = torch.randn((samples, *mean.shape), generator=generator, dtype=mean.dtype, device=mean.device)
     return mean + torch.exp(0.5 * logvar) * eps
+
+
+def check_future_inputs(x0: torch.Tensor, u_future: torch.Tensor, batch: int, obs_dim: int, action_dim: int) -> None:
+    """Raise ``ValueError`` with the shapes when ``x0``/``u_future`` do not fit the context batch."""
+    if x0.shape != (batch, obs_dim):
+        raise ValueError(f"x0 must be ({batch}, {obs_dim}); got {tuple(x0.shape)}")
+    if u_future.ndim != 3 or u_future.shape[0] != batch or u_future.shape[-1] != action_dim:
+        raise ValueError(f"u_future must be ({batch}, H, {action_dim}); got {tuple(u_future.shape)}")
+
+
+def check_window(
+    x: torch.Tensor, u: torch.Tensor, total: int, obs_dim: int, action_dim: int, teacher_forcing: float
+) -> None:
+    """Raise ``ValueError`` when training windows do not have the configured shape."""
+    if x.ndim != 3 or x.shape[1] != total or x.shape[2] != obs_dim:
+        raise ValueError(f"x must be (B, {total}, {obs_dim}); got {tuple(x.shape)}")
+    if u.shape != (x.shape[0], total, action_dim):
+        raise ValueError(f"u must be ({x.shape[0]}, {total}, {action_dim}); got {tuple(u.shape)}")
+    if not 0.0 <= teacher_forcing <= 1.0:
+        raise ValueError(f"teacher_forcing must be in [0, 1], got {teacher_forcing}")
+
+
+def identification_of(system: LatentSystem, d_mean: torch.Tensor, d_logvar: torch.Tensor) -> Identification:
+    """The contract's ``Identification`` of a latent system: ZOH matrices, eigenvalues, raw heads."""
+    disc = zoh_discretise(system)
+    return Identification(
+        d_mean, d_logvar, disc.A_d, disc.B_d, disc.o_d, eigenvalues(disc.A_d), system.delta, system.b, system.o
+    )
+
+
+def add_input_noise(x: torch.Tensor, noise_std: float, generator: torch.Generator | None) -> torch.Tensor:
+    """``x`` plus N(0, noise_std²) noise of its shape (training augmentation); ``x`` itself if std <= 0."""
+    if noise_std > 0:
+        return x + noise_std * torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+    return x
+
+
+def standard_normal_kl(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mean, e^logvar) ‖ N(0, I)) for ``(B, E)`` posteriors: summed over E, mean over B (nats)."""
+    return (0.5 * (mean**2 + logvar.exp() - 1.0 - logvar)).sum(-1).mean()

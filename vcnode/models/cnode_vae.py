@@ -23,23 +23,22 @@ diverging there). ``training_loss`` ignores ``teacher_forcing`` (no state encode
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import torch
 from torch import nn
 
-from vcnode.models.base import Identification, Model, check_window_inputs, sample_embedding
-from vcnode.models.cnode import (
-    check_future_inputs, check_window, identification_of, linearise_field, resolve_solver, rollout_field,
+from vcnode.models.base import (
+    Identification, Model, SavedConfig, add_input_noise, check_future_inputs, check_window, check_window_inputs,
+    identification_of, sample_embedding, standard_normal_kl,
 )
-from vcnode.models.config import config_from_dict
 from vcnode.models.layers import MLP
+from vcnode.models.neural_field import field_mlp, linearise_field, resolve_solver, rollout_field
 
 
 @dataclass
-class CNODEVAEConfig:
+class CNODEVAEConfig(SavedConfig):
     """Architecture and loss settings of :class:`CNODEVAE` (saved in every checkpoint)."""
 
     obs_dim: int
@@ -67,15 +66,6 @@ class CNODEVAEConfig:
     horizon: int = 30
     """H: predicted steps after the current state (window length N + H + 1)."""
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-safe dict of every field."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "CNODEVAEConfig":
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
-        return config_from_dict(cls, data)
-
 
 class CNODEVAE(Model):
     """Latent-ODE VAE with controls (see the module docstring).
@@ -94,11 +84,8 @@ class CNODEVAE(Model):
         self.config = c
         self.recognition = nn.GRU(c.obs_dim + c.action_dim, c.rnn_hidden, batch_first=True)
         self.to_stats = nn.Linear(c.rnn_hidden, 2 * c.latent_dim)
-        self.field = MLP(c.latent_dim + c.action_dim, c.latent_dim, c.hidden, c.hidden_layers)
+        self.field = field_mlp(c.latent_dim + c.action_dim, c.latent_dim, c.hidden, c.hidden_layers, c.field_init_scale)
         self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)
-        with torch.no_grad():
-            self.field[-1].weight.mul_(c.field_init_scale)
-            self.field[-1].bias.zero_()
 
     # --- parts -----------------------------------------------------------------------------
     def posterior(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -170,9 +157,7 @@ class CNODEVAE(Model):
         c = self.config
         n, total = c.context_len, c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
-        x_in = x
-        if noise_std > 0:
-            x_in = x + noise_std * torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+        x_in = add_input_noise(x, noise_std, generator)
         mean, logvar = self.posterior(x_in[:, :n], u[:, :n])
         z0 = sample_embedding(mean, logvar, 1, generator)[0]
         z = rollout_field(self.vector_field, z0, u[:, : total - 1], c.dt, c.solver)
@@ -180,5 +165,5 @@ class CNODEVAE(Model):
         sq_err = (x_hat - x) ** 2
         recon = sq_err.mean()
         future = sq_err[:, n + 1 :].mean()
-        kl = (0.5 * (mean**2 + logvar.exp() - 1.0 - logvar)).sum(-1).mean()
+        kl = standard_normal_kl(mean, logvar)
         return dict(loss=recon + c.beta * kl, recon=recon, kl=kl, future=future)

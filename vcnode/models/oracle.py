@@ -25,22 +25,23 @@ The context ``x_ctx, u_ctx`` is shape-checked and otherwise unused. ``d_logvar``
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import torch
 
-from vcnode.models.base import Identification, Model, check_window_inputs
-from vcnode.models.cnode import check_future_inputs, check_window, identification_of, rollout_masks
-from vcnode.models.config import config_from_dict
-from vcnode.models.latent import DiscreteSystem, LatentHeads, LatentSystem, zoh_discretise
+from vcnode.models.base import (
+    Identification, Model, SavedConfig, add_input_noise, check_future_inputs, check_window, check_window_inputs,
+    identification_of,
+)
+from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
 from vcnode.models.layers import MLP
-from vcnode.models.solvers import matvec, rollout
+from vcnode.models.rollout_loss import latent_rollout_loss
+from vcnode.models.solvers import rollout
 
 
 @dataclass
-class OracleConfig:
+class OracleConfig(SavedConfig):
     """Architecture and loss settings of :class:`Oracle` (saved in every checkpoint)."""
 
     obs_dim: int
@@ -75,15 +76,6 @@ class OracleConfig:
     """Subtracted from the raw params (set to the system's nominal); empty = already normalised."""
     param_scale: list[float] = field(default_factory=list)
     """Divides the centred params (set to 0.3 · nominal); empty = already normalised."""
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-safe dict of every field."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "OracleConfig":
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
-        return config_from_dict(cls, data)
 
 
 class Oracle(Model):
@@ -193,36 +185,9 @@ class Oracle(Model):
         c = self.config
         total = c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
-        batch, dtype = x.shape[0], x.dtype
-        disc = zoh_discretise(self.system(self.embedding(params, batch)))
-        x_in = x
-        if noise_std > 0:
-            x_in = x + noise_std * torch.randn(x.shape, generator=generator, dtype=dtype, device=x.device)
-        z_true = self.encoder(x_in)  # (B, T, nz)
-        predicted, use_true = rollout_masks(batch, c.context_len, total, teacher_forcing, generator, x.device)
-        z_pred = _forced_recurrence(disc, z_true, u[:, : total - 1], use_true)  # (B, T-1, nz)
-
-        mask = predicted.unsqueeze(-1)
-        z_dec = torch.cat([z_true[:, :1], torch.where(mask, z_pred, z_true[:, 1:])], dim=1)
-        sq_err = (self.decoder(z_dec) - x) ** 2
-        w_pred = torch.cat([predicted.new_zeros(batch, 1), predicted], dim=1).to(dtype).unsqueeze(-1)
-        recon = (sq_err * w_pred).sum() / (w_pred.sum() * c.obs_dim)
-        autoencoder = (sq_err * (1.0 - w_pred)).sum() / ((1.0 - w_pred).sum() * c.obs_dim)
-        weight = predicted.to(dtype).unsqueeze(-1)
-        latent = ((z_pred - z_true[:, 1:].detach()) ** 2 * weight).sum() / (weight.sum() * c.latent_dim)
+        disc = zoh_discretise(self.system(self.embedding(params, x.shape[0])))
+        z_true = self.encoder(add_input_noise(x, noise_std, generator))  # (B, T, nz)
+        terms = latent_rollout_loss(disc, z_true, x, u, self.decoder, c.context_len, teacher_forcing, generator)
+        recon, autoencoder, latent = terms["recon"], terms["autoencoder"], terms["latent"]
         loss = recon + c.autoencoder_weight * autoencoder + c.latent_weight * latent
         return dict(loss=loss, recon=recon, kl=recon.new_zeros(()), autoencoder=autoencoder, latent=latent)
-
-
-def _forced_recurrence(
-    disc: DiscreteSystem, z_true: torch.Tensor, u: torch.Tensor, use_true: torch.Tensor
-) -> torch.Tensor:
-    """``z_{t+1} = A_d z_t + B_d u_t + o_d`` from ``z_true[:, 0]``; after each step the next input is
-    ``z_true[:, t+1]`` where ``use_true[:, t]``. ``z_true (B, T, nz)``, ``u (B, T-1, du)`` -> (B, T-1, nz)."""
-    drive = torch.einsum("bij,bkj->bki", disc.B_d, u) + disc.o_d.unsqueeze(1)
-    z, preds = z_true[:, 0], []
-    for t in range(u.shape[1]):
-        z_next = matvec(disc.A_d, z) + drive[:, t]
-        preds.append(z_next)
-        z = torch.where(use_true[:, t : t + 1], z_true[:, t + 1], z_next)
-    return torch.stack(preds, dim=1)

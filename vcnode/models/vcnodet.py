@@ -31,23 +31,23 @@ posterior is a true inference network and the KL a real bound term.)
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import torch
 from torch import nn
 
-from vcnode.models.base import Identification, Model, check_window_inputs
-from vcnode.models.cnode import check_future_inputs, check_window, identification_of
-from vcnode.models.config import config_from_dict
+from vcnode.models.base import (
+    Identification, Model, SavedConfig, add_input_noise, check_future_inputs, check_window, check_window_inputs,
+    identification_of,
+)
 from vcnode.models.latent import LatentHeads, LatentSystem
 from vcnode.models.layers import MLP
 from vcnode.models.solvers import SOLVERS, matvec, rollout
 
 
 @dataclass
-class VCNODETConfig:
+class VCNODETConfig(SavedConfig):
     """Architecture and loss settings of :class:`VCNODET` (saved in every checkpoint)."""
 
     obs_dim: int
@@ -91,15 +91,6 @@ class VCNODETConfig:
     generation_weight: float = 0.0
     """Weight of an extra free-running term: MSE of ``predict``'s prior rollout (from the filtered
     state at x_N) on ``x[:, N+1:]``. 0 = the paper's loss only."""
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-safe dict of every field."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "VCNODETConfig":
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
-        return config_from_dict(cls, data)
 
 
 @dataclass
@@ -381,10 +372,7 @@ class VCNODET(Model):
         n, total = c.context_len, c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
         batch = x.shape[0]
-        x_in = x
-        if noise_std > 0:
-            x_in = x + noise_std * torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
-        z_true = self.encoder(x_in)  # (B, T, nz)
+        z_true = self.encoder(add_input_noise(x, noise_std, generator))  # (B, T, nz)
         use_true = torch.rand((batch, total), generator=generator, device=x.device) < teacher_forcing
         use_true[:, : n + 1] = True
         res = self.filter(z_true, u, use_true=use_true, sample=True, generator=generator, solver=c.train_solver)

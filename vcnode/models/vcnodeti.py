@@ -23,11 +23,15 @@ from typing import ClassVar
 import torch
 from torch import nn
 
-from vcnode.models.base import Identification, Model, check_window_inputs, sample_embedding
+from vcnode.models.base import (
+    Identification, Model, add_input_noise, check_future_inputs, check_window, check_window_inputs,
+    identification_of, sample_embedding, standard_normal_kl,
+)
 from vcnode.models.config import VCNODETIConfig
-from vcnode.models.latent import LatentHeads, LatentSystem, eigenvalues, zoh_discretise
+from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
 from vcnode.models.layers import MLP, DynamicsEncoder
-from vcnode.models.solvers import matvec, rollout
+from vcnode.models.rollout_loss import latent_rollout_loss
+from vcnode.models.solvers import rollout
 
 
 class VCNODETI(Model):
@@ -79,9 +83,7 @@ class VCNODETI(Model):
     # --- public contract -------------------------------------------------------------------
     def identify(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> Identification:
         mean, logvar = self.posterior(x_ctx, u_ctx)
-        sys = self.system(mean)
-        disc = zoh_discretise(sys)
-        return Identification(mean, logvar, disc.A_d, disc.B_d, disc.o_d, eigenvalues(disc.A_d), sys.delta, sys.b, sys.o)
+        return identification_of(self.system(mean), mean, logvar)
 
     def predict(
         self,
@@ -97,10 +99,7 @@ class VCNODETI(Model):
         c = self.config
         mean, logvar = self.posterior(x_ctx, u_ctx)
         batch = mean.shape[0]
-        if x0.shape != (batch, c.obs_dim):
-            raise ValueError(f"x0 must be ({batch}, {c.obs_dim}); got {tuple(x0.shape)}")
-        if u_future.ndim != 3 or u_future.shape[0] != batch or u_future.shape[-1] != c.action_dim:
-            raise ValueError(f"u_future must be ({batch}, H, {c.action_dim}); got {tuple(u_future.shape)}")
+        check_future_inputs(x0, u_future, batch, c.obs_dim, c.action_dim)
         d = sample_embedding(mean, logvar, samples, generator)  # (K, B, E)
         k = d.shape[0]
         sys = self.system(d).flatten_samples()
@@ -135,50 +134,19 @@ class VCNODETI(Model):
           subset costs nothing extra and covers the same states).
         - ``latent``: MSE(predicted z_t, enc(x_t)) over the rolled-out steps.
         - ``loss = recon + beta·kl + autoencoder_weight·autoencoder + latent_weight·latent``.
+
+        The rollout terms are :func:`vcnode.models.rollout_loss.latent_rollout_loss` (shared with
+        the oracle).
         """
         c = self.config
         n, total = c.context_len, c.context_len + c.horizon + 1
-        if x.ndim != 3 or x.shape[1] != total or x.shape[2] != c.obs_dim:
-            raise ValueError(f"x must be (B, {total}, {c.obs_dim}); got {tuple(x.shape)}")
-        if u.shape != (x.shape[0], total, c.action_dim):
-            raise ValueError(f"u must be ({x.shape[0]}, {total}, {c.action_dim}); got {tuple(u.shape)}")
-        if not 0.0 <= teacher_forcing <= 1.0:
-            raise ValueError(f"teacher_forcing must be in [0, 1], got {teacher_forcing}")
-        batch, device, dtype = x.shape[0], x.device, x.dtype
-
-        x_in = x
-        if noise_std > 0:
-            x_in = x + noise_std * torch.randn(x.shape, generator=generator, dtype=dtype, device=device)
-        z_true = self.encoder(x_in)  # (B, T, nz)
+        check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
+        z_true = self.encoder(add_input_noise(x, noise_std, generator))  # (B, T, nz)
         mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n])
         d = sample_embedding(mean, logvar, 1, generator)[0]
         disc = zoh_discretise(self.system(d))
-
-        start = torch.randint(0, n + 1, (batch,), generator=generator, device=device)
-        steps = torch.arange(1, total, device=device)  # predicted time indices 1..T-1
-        predicted = steps.unsqueeze(0) > start.unsqueeze(1)  # (B, T-1): inside the rollout
-        forced = torch.rand((batch, total - 1), generator=generator, device=device) < teacher_forcing
-        use_true = (~predicted) | forced  # where the *next input* is the true encoding
-
-        drive = torch.einsum("bij,bkj->bki", disc.B_d, u[:, : total - 1]) + disc.o_d.unsqueeze(1)
-        z = z_true[:, 0]
-        preds = []
-        for t in range(total - 1):
-            z_next = matvec(disc.A_d, z) + drive[:, t]
-            preds.append(z_next)
-            z = torch.where(use_true[:, t : t + 1], z_true[:, t + 1], z_next)
-        z_pred = torch.stack(preds, dim=1)  # (B, T-1, nz)
-
-        # One decoder pass over T latents per window: the prediction where the rollout runs
-        # (t > s, scored by ``recon``), the encoded true state elsewhere (t <= s, ``autoencoder``).
-        mask = predicted.unsqueeze(-1)
-        z_dec = torch.cat([z_true[:, :1], torch.where(mask, z_pred, z_true[:, 1:])], dim=1)
-        sq_err = (self.decoder(z_dec) - x) ** 2  # (B, T, dx)
-        w_pred = torch.cat([predicted.new_zeros(batch, 1), predicted], dim=1).to(dtype).unsqueeze(-1)
-        recon = (sq_err * w_pred).sum() / (w_pred.sum() * c.obs_dim)
-        autoencoder = (sq_err * (1.0 - w_pred)).sum() / ((1.0 - w_pred).sum() * c.obs_dim)
-        weight = predicted.to(dtype).unsqueeze(-1)
-        latent = ((z_pred - z_true[:, 1:].detach()) ** 2 * weight).sum() / (weight.sum() * c.latent_dim)
-        kl = (0.5 * (mean**2 + logvar.exp() - 1.0 - logvar)).sum(-1).mean()
+        terms = latent_rollout_loss(disc, z_true, x, u, self.decoder, n, teacher_forcing, generator)
+        recon, autoencoder, latent = terms["recon"], terms["autoencoder"], terms["latent"]
+        kl = standard_normal_kl(mean, logvar)
         loss = recon + c.beta * kl + c.autoencoder_weight * autoencoder + c.latent_weight * latent
         return dict(loss=loss, recon=recon, kl=kl, autoencoder=autoencoder, latent=latent)
