@@ -11,6 +11,11 @@ import typer
 #: modules under ``app.commands`` that register subcommands, in help order
 COMMANDS: tuple[str, ...] = (
     "generate",
+    "train",
+    "evaluate",
+    "record",
+    "view",
+    "serve",
 )
 
 cli = typer.Typer(

@@ -1,0 +1,52 @@
+"""``vcnode-app evaluate``: benchmarks. ``identify`` (here) and ``control``
+(``app/commands/evaluate_control.py``, registered when present).
+
+Example: ``vcnode-app evaluate identify --model assets/models/mujoco-pendulum-vcnodeti
+--episodes 1000 --seed 12345 --json``; JSON keys in :mod:`vcnode.evaluate.identify`.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from typing import Optional
+
+import typer
+
+
+def register(cli: typer.Typer) -> None:
+    """Add the ``evaluate`` sub-app (``identify``, and ``control`` when available) to ``cli``."""
+    sub = typer.Typer(help="Benchmarks: few-shot identification (identify) and closed-loop control (control).",
+                      no_args_is_help=True)
+
+    @sub.command("identify")
+    def identify(
+        model: str = typer.Option(..., help="Checkpoint folder (or a training run folder with best/)."),
+        episodes: int = typer.Option(1000, help="Held-out random instances, one window each."),
+        seed: int = typer.Option(12345, help="Seed of the held-out instances (use one not used for training)."),
+        baselines: str = typer.Option("all", help="Baselines from --models-dir: all, none, or kinds/folders, comma-separated."),
+        models_dir: Optional[str] = typer.Option(None, help="Where to look for baselines [default: assets/models]."),
+        solvers: str = typer.Option("exact,euler,rk4,dopri5", help="Solvers to time, comma-separated."),
+        latency: bool = typer.Option(True, "--latency/--no-latency", help="Time identify + 30-step predict."),
+        as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    ) -> None:
+        """RMSE of 30-step predictions after identifying on 30 steps, and latency per solver."""
+        import torch
+
+        torch.set_num_threads(1)
+        from vcnode.evaluate.identify import ASSETS_MODELS, BenchmarkError, format_table, run_identify_benchmark
+        from vcnode.models.checkpoint import CheckpointError
+
+        names = [s.strip() for s in baselines.split(",") if s.strip()]
+        select = None if names == ["all"] else ([] if names == ["none"] else names)
+        try:
+            result = run_identify_benchmark(model, episodes, seed, select, models_dir or ASSETS_MODELS,
+                                            [s.strip() for s in solvers.split(",") if s.strip()], latency)
+        except (BenchmarkError, CheckpointError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=1)
+        typer.echo(json.dumps(result, indent=2) if as_json else format_table(result))
+
+    if importlib.util.find_spec("app.commands.evaluate_control") is not None:
+        importlib.import_module("app.commands.evaluate_control").register(sub)
+    cli.add_typer(sub, name="evaluate")

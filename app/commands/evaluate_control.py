@@ -1,0 +1,98 @@
+"""``vcnode-app evaluate control``: closed-loop swing-up of randomised pendulums.
+
+Example: ``vcnode-app evaluate control --model assets/models/mujoco-pendulum-vcnodeti
+--instances 10000 --seed 0 --json --png runs/control.png``. The learned latent MPC and the
+true-dynamics references (iLQR MPC, energy shaping + LQR) run on the same instances and
+start sets; JSON keys are documented in :mod:`vcnode.evaluate.control`.
+Bad arguments print one ``error: ...`` line and exit 1.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def control(
+    model: str = typer.Option(..., help="Checkpoint folder of the learned model."),
+    instances: str = typer.Option("100", metavar="INT", help="Randomised instances (each runs from both start sets)."),
+    seed: str = typer.Option("0", metavar="INT", help="Seed of parameters, start states and excitation."),
+    system: str = typer.Option("pendulum", help="Simulated system: pendulum or mujoco-pendulum."),
+    controllers: str = typer.Option("vcnode,ilqr,energy_lqr", help="Controllers, comma-separated."),
+    starts: str = typer.Option("gym,down", help="Start sets, comma-separated: gym, down."),
+    workers: str = typer.Option("2", metavar="INT", help="Worker processes."),
+    chunk: str = typer.Option("250", metavar="INT", help="Instances per task (batched identification size)."),
+    png: Optional[str] = typer.Option(None, "--png", help="Write the figure (return histograms, θ(t)) here."),
+    rrd: Optional[str] = typer.Option(None, "--rrd", help="Rerun recording of a few episodes (not available yet)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (stderr)."),
+) -> None:
+    """Success rates, returns and latencies of the learned latent MPC and the references."""
+    import torch
+
+    torch.set_num_threads(1)
+    from vcnode.evaluate.control import CONTROLLERS, STARTS, ControlEvalConfig, evaluate_control
+    from vcnode.models.checkpoint import CheckpointError
+
+    def fail(message: str) -> None:
+        typer.echo(f"error: {message}", err=True)
+        raise typer.Exit(code=1)
+
+    def integer(name: str, value: str) -> int:
+        # parsed here, not by click, so a typo gets the same one-line error
+        try:
+            return int(value)
+        except ValueError:
+            fail(f"--{name} must be an integer, got {value!r}")
+
+    instances, seed = integer("instances", instances), integer("seed", seed)
+    workers, chunk = integer("workers", workers), integer("chunk", chunk)
+    names = tuple(s.strip() for s in controllers.split(",") if s.strip())
+    start_sets = tuple(s.strip() for s in starts.split(",") if s.strip())
+    if instances < 1:
+        fail(f"--instances must be at least 1, got {instances}")
+    if workers < 1 or chunk < 1:
+        fail("--workers and --chunk must be at least 1")
+    if rrd is not None:
+        fail("--rrd is not available yet")
+    if not names or any(n not in CONTROLLERS for n in names):
+        fail(f"--controllers must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}")
+    if not start_sets or any(s not in STARTS for s in start_sets):
+        fail(f"--starts must be a comma-separated subset of {','.join(STARTS)}, got {starts!r}")
+    if system not in ("pendulum", "mujoco-pendulum"):
+        fail(f"--system must be pendulum or mujoco-pendulum, got {system!r}")
+    if "vcnode" in names and not Path(model).is_dir():
+        fail(f"--model {model}: checkpoint directory not found")
+    cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
+                            starts=start_sets, workers=workers, chunk=chunk, png=png, progress=progress)
+    try:
+        result = evaluate_control(cfg)
+    except (CheckpointError, ValueError) as exc:
+        fail(str(exc))
+    typer.echo(json.dumps(result, indent=2) if as_json else format_table(result))
+
+
+def format_table(result: dict) -> str:
+    """Human-readable summary of :func:`vcnode.evaluate.control.evaluate_control`'s result."""
+    lines = [f"{result['instances']} instances of {result['system']}, seed {result['seed']}, "
+             f"wall time {result['wall_time_s']:.1f} s"]
+    lines.append(f"{'start':6} {'controller':11} {'cadm':>7} {'strict':>7} {'return':>17} {'safe':>6}")
+    for start, per in result["results"].items():
+        for name, m in per.items():
+            lines.append(f"{start:6} {name:11} {m['success_cadm']:7.1%} {m['success_strict']:7.1%} "
+                         f"{m['return_mean']:8.1f} ± {m['return_std']:6.1f} {m['safe_action_rate']:6.1%}")
+    lat = result.get("latency_ms")
+    if lat:
+        lines.append("latency ms (median / p95): " + ", ".join(
+            f"{k} {v['median']:.2f} / {v['p95']:.2f}" for k, v in lat.items()))
+    if result.get("png"):
+        lines.append(f"figure: {result['png']}")
+    return "\n".join(lines)
+
+
+def register(cli: typer.Typer) -> None:
+    """Add ``control`` to the ``evaluate`` sub-app ``cli``."""
+    cli.command("control")(control)

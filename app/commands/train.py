@@ -1,0 +1,87 @@
+"""``vcnode-app train``: train a model on a generated dataset, with best/last checkpoints.
+
+Example: ``vcnode-app train --system pendulum --model vcnodeti --data data/pendulum.npz
+--out runs/pendulum --minutes 40``; continue with ``--resume`` (same ``--out``). ``--data``
+may be given several times (files of the same system and episode length). Writes
+``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
+``last/`` also holds the optimiser state). Bad arguments print one ``error: ...`` line and
+exit 1.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from typing import List, Optional
+
+import typer
+
+
+def register(cli: typer.Typer) -> None:
+    """Add the ``train`` subcommand to ``cli``."""
+
+    @cli.command("train")
+    def train(
+        system: str = typer.Option(..., help="System family of the data: spiral, pendulum, mujoco-pendulum, cartpole."),
+        model: str = typer.Option("vcnodeti", help="Model kind: vcnodeti, vcnodet, cnode, cnode-vae, oracle."),
+        data: Optional[List[str]] = typer.Option(None, "--data", help="Dataset .npz (repeatable; optional with --resume)."),
+        out: str = typer.Option(..., "--out", help="Run directory for best/ and last/ checkpoints."),
+        epochs: Optional[int] = typer.Option(None, help="Epochs [default: per system]."),
+        steps_per_epoch: Optional[int] = typer.Option(None, help="Optimiser steps per epoch [default: per system]."),
+        minutes: Optional[float] = typer.Option(None, help="Training time budget in minutes (all sessions together)."),
+        seed: int = typer.Option(0, help="Seed of every random draw."),
+        batch_size: Optional[int] = typer.Option(None, help="Windows per step [default: per system]."),
+        lr: Optional[float] = typer.Option(None, help="Peak learning rate [default: 1e-3]."),
+        latent_dim: Optional[int] = typer.Option(None, help="Latent size nz [default: per system]."),
+        threads: int = typer.Option(1, help="torch threads (1 is fastest on a loaded 2-core machine)."),
+        resume: bool = typer.Option(False, "--resume", help="Continue from OUT/last/ (its settings; --epochs/--minutes extend)."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a tqdm progress bar."),
+    ) -> None:
+        """Train a model (ELBO, decaying teacher forcing, noise augmentation) and save checkpoints."""
+        import torch
+
+        torch.set_num_threads(min(2, max(1, threads)))
+        from vcnode.data.generate import DatasetError
+        from vcnode.models.checkpoint import CheckpointError
+        import dataclasses
+
+        from vcnode.models.registry import MODEL_KINDS
+        from vcnode.systems import SYSTEM_NAMES
+        from vcnode.train.config import default_config
+        from vcnode.train.loop import TrainError, resolve_kind, train as run_training
+        from vcnode.train.resume import ResumeError
+
+        def fail(message: str) -> None:
+            typer.echo(f"error: {message}", err=True)
+            raise typer.Exit(code=1)
+
+        if system not in SYSTEM_NAMES:
+            fail(f"unknown system {system!r}; choose one of {', '.join(SYSTEM_NAMES)}")
+        try:
+            model = resolve_kind(model)
+        except TrainError as exc:
+            fail(str(exc))
+        fields = {f.name for f in dataclasses.fields(MODEL_KINDS[model][0])}
+        if latent_dim is not None and "latent_dim" not in fields:
+            fail(f"model {model!r} has no latent size to set; drop --latent-dim")
+        overrides = dict(epochs=epochs, steps_per_epoch=steps_per_epoch, minutes=minutes, seed=seed,
+                         batch_size=batch_size, lr=lr, threads=threads)
+        if latent_dim is not None:
+            overrides["model_overrides"] = dict(latent_dim=latent_dim)
+        config = default_config(system, model, **overrides)
+        try:
+            config.validate()
+        except ValueError as exc:
+            fail(str(exc))
+        if not data and not resume:
+            fail("--data FILE.npz is required (unless --resume)")
+        command = " ".join(shlex.quote(a) for a in ["vcnode-app", *sys.argv[1:]])
+        try:
+            extend = {k: v for k, v in (("epochs", epochs), ("minutes", minutes)) if v is not None}
+            result = run_training(config, data, out, resume=resume, show_progress=progress, command=command,
+                                  extend=extend)
+        except (TrainError, DatasetError, ResumeError, CheckpointError, ValueError) as exc:
+            fail(str(exc))
+        s = result.state
+        typer.echo(f"trained {s.step} steps ({result.stopped_by}), {s.elapsed_s:.0f}s; best val rmse "
+                   f"{s.best_val_rmse:.5f} at epoch {s.best_epoch}; best: {result.best_dir}  last: {result.last_dir}")

@@ -1,0 +1,214 @@
+"""Request and response bodies of the explorer API (pydantic), and the parameter limits.
+
+Parameters may go beyond the training range (0.4–1.6 × nominal) up to
+:data:`PARAM_LIMITS` (0.2–2 × nominal); responses say which are out of distribution.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from vcnode.scenario import NOMINAL, SOLVERS, TRAINING_RANGE, IdentifyResult, MPCResult
+
+#: how far the explorer lets each parameter go: 0.2–2 × nominal (g m/s², m kg, l m)
+EXPLORER_RANGE = (0.2, 2.0)
+PARAM_LIMITS: dict[str, tuple[float, float]] = {k: (EXPLORER_RANGE[0] * v, EXPLORER_RANGE[1] * v) for k, v in NOMINAL.items()}
+TRAINING_LIMITS: dict[str, tuple[float, float]] = {k: (TRAINING_RANGE[0] * v, TRAINING_RANGE[1] * v) for k, v in NOMINAL.items()}
+MAX_SAMPLES = 64
+MAX_SEED = 2**31 - 1
+
+Solver = Literal["exact", "rk4", "euler", "dopri5"]
+assert set(SOLVERS) == set(Solver.__args__)  # type: ignore[attr-defined]
+
+
+def _param(name: str, unit: str) -> Any:
+    lo, hi = PARAM_LIMITS[name]
+    tlo, thi = TRAINING_LIMITS[name]
+    return Field(..., ge=lo, le=hi, allow_inf_nan=False,
+                 description=f"{name} in {unit}, {lo:g}–{hi:g} (trained on {tlo:g}–{thi:g})")
+
+
+class PendulumParams(BaseModel):
+    """The pendulum instance and the seed of its excitation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    g: float = _param("g", "m/s²")
+    m: float = _param("m", "kg")
+    l: float = _param("l", "m")  # noqa: E741
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of the start state and Perlin torques")
+
+
+class IdentifyRequest(PendulumParams):
+    """``POST /api/identify``."""
+
+    solver: Solver = Field("exact", description="ODE solver of the prediction")
+    samples: int = Field(16, ge=0, le=MAX_SAMPLES, description="posterior samples K for the band and the cloud")
+
+
+class MPCRequest(PendulumParams):
+    """``POST /api/mpc``: a swing-up from hanging down at rest."""
+
+    steps: int = Field(200, ge=10, le=400, description="closed-loop control steps (0.05 s each)")
+
+
+class Complex(BaseModel):
+    re: float | None
+    im: float | None
+
+
+def _complex(values: np.ndarray) -> list[Complex]:
+    return [Complex(re=_num(float(z.real)), im=_num(float(z.imag))) for z in np.asarray(values).reshape(-1)]
+
+
+def _list(a: np.ndarray) -> Any:
+    """Nested lists of floats, non-finite values (a diverging prediction, plan steps that do
+    not exist) as None: JSON has no NaN."""
+    arr = np.asarray(a, dtype=np.float64)
+    return np.where(np.isfinite(arr), arr, None).tolist()
+
+
+def _num(v: float | None) -> float | None:
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+class Window(BaseModel):
+    t: list[float | None] = Field(description="s, window steps at -30·dt … -dt")
+    theta: list[float | None] = Field(description="rad, continuous")
+    theta_dot: list[float | None] = Field(description="rad/s")
+    u: list[float | None] = Field(description="N·m, applied at each window state")
+    obs: list[list[float | None]] = Field(description="(30, 3) as (cos θ, sin θ, θ̇)")
+
+
+class Prediction(BaseModel):
+    t: list[float | None] = Field(description="s, dt … 30·dt after x0")
+    u: list[float | None] = Field(description="N·m, the future controls (u[0] applied at x0)")
+    mean: list[list[float | None]] = Field(description="(30, 3) predicted observations, posterior-mean embedding")
+    samples: list[list[list[float | None]]] = Field(description="(K, 30, 3) predicted observations per posterior draw")
+    theta_mean: list[float | None] = Field(description="rad, continuous with the window")
+    theta_lo: list[float | None] = Field(description="rad, min over samples (the mean if K = 0)")
+    theta_hi: list[float | None] = Field(description="rad, max over samples")
+
+
+class Truth(BaseModel):
+    obs: list[list[float | None]]
+    theta: list[float | None]
+    theta_dot: list[float | None]
+
+
+class Eigenvalues(BaseModel):
+    mean: list[Complex] = Field(description="eigenvalues of A_d for the posterior mean, |λ| descending")
+    samples: list[list[Complex]] = Field(description="(K, nz) eigenvalues per posterior draw")
+    dominant: Complex | None = Field(description="λ* of the dominant oscillatory mode (Im ≥ 0)")
+    mode_amplitude: list[float | None] = Field(description="RMS (cos θ, sin θ) displacement each mode produces")
+
+
+class Frequency(BaseModel):
+    identified_rad_s: float | None = Field(description="|arg λ*| / dt; null if every eigenvalue is real")
+    true_rad_s: float = Field(description="sqrt(3 g / (2 l))")
+    definition: str
+
+
+class IdentifyResponse(BaseModel):
+    g: float
+    m: float
+    l: float  # noqa: E741
+    seed: int
+    solver: str
+    samples: int
+    dt: float
+    in_distribution: dict[str, bool]
+    start_state: list[float]
+    x0: list[float]
+    window: Window
+    prediction: Prediction
+    truth: Truth
+    eigenvalues: Eigenvalues
+    frequency: Frequency
+    rmse_theta: float | None = Field(description="rad (null if the prediction diverged)")
+    timings_ms: dict[str, float]
+
+
+FREQUENCY_DEFINITION = (
+    "|arg λ*|/dt for the oscillatory eigenvalue λ* of A_d whose mode has the largest RMS (cos θ, sin θ) "
+    "displacement over the encoded inference window (see vcnode.scenario.dominant_frequency)"
+)
+
+
+def identify_response(r: IdentifyResult) -> IdentifyResponse:
+    """Plain JSON of an :class:`IdentifyResult`."""
+    samples = r.pred_theta_samples
+    theta_mean = r.pred_theta
+    lo = samples.min(axis=0) if len(samples) else theta_mean
+    hi = samples.max(axis=0) if len(samples) else theta_mean
+    dt = r.dt
+    lam = r.dominant_eigenvalue
+    return IdentifyResponse(
+        g=r.g, m=r.m, l=r.l, seed=r.seed, solver=r.solver, samples=r.samples, dt=dt,
+        in_distribution=r.in_distribution, start_state=_list(r.start_state), x0=_list(r.x0),
+        window=Window(t=_list((np.arange(30) - 30) * dt), theta=_list(r.window_state[:, 0]),
+                      theta_dot=_list(r.window_state[:, 1]), u=_list(r.window_u[:, 0]), obs=_list(r.window_obs)),
+        prediction=Prediction(t=_list((np.arange(30) + 1) * dt), u=_list(r.u_future[:, 0]), mean=_list(r.pred_mean),
+                              samples=_list(r.pred_samples), theta_mean=_list(theta_mean), theta_lo=_list(lo),
+                              theta_hi=_list(hi)),
+        truth=Truth(obs=_list(r.truth_obs), theta=_list(r.truth_state[:, 0]), theta_dot=_list(r.truth_state[:, 1])),
+        eigenvalues=Eigenvalues(mean=_complex(r.eigenvalues),
+                                samples=[_complex(row) for row in r.eigenvalue_samples],
+                                dominant=None if lam is None else Complex(re=_num(lam.real), im=_num(lam.imag)),
+                                mode_amplitude=_list(r.mode_amplitude)),
+        frequency=Frequency(identified_rad_s=_num(r.identified_frequency), true_rad_s=r.true_frequency,
+                            definition=FREQUENCY_DEFINITION),
+        rmse_theta=_num(r.rmse_theta), timings_ms=dict(r.timings),
+    )
+
+
+class MPCResponse(BaseModel):
+    g: float
+    m: float
+    l: float  # noqa: E741
+    seed: int
+    dt: float
+    horizon: int
+    in_distribution: dict[str, bool]
+    states: list[list[float | None]] = Field(description="(T+1, 2) closed-loop (θ rad, θ̇ rad/s), start first")
+    torques: list[float | None] = Field(description="(T,) applied torque, N·m")
+    costs: list[float | None] = Field(description="(T,) stage cost θ² + 0.1 θ̇² + 0.001 u² (θ wrapped)")
+    running_cost: list[float | None] = Field(description="(T,) cumulative cost")
+    total_cost: float | None
+    plans_theta: list[list[float | None]] = Field(description="(T, H+1) planned θ (rad) from each step's state")
+    plans_torque: list[list[float | None]] = Field(description="(T, H) planned torques, N·m")
+    success: bool
+    success_rule: str
+    used_safe_action: list[bool]
+    solve_time_ms: list[float | None] = Field(description="identify + QP per controlled step (null: excitation)")
+    timings_ms: dict[str, float | None]
+
+
+def mpc_response(r: MPCResult) -> MPCResponse:
+    """Plain JSON of an :class:`MPCResult`."""
+    return MPCResponse(
+        g=r.g, m=r.m, l=r.l, seed=r.seed, dt=r.dt, horizon=r.horizon, in_distribution=r.in_distribution,
+        states=_list(r.states), torques=_list(r.torques[:, 0]), costs=_list(r.costs),
+        running_cost=_list(np.cumsum(r.costs)), total_cost=_num(r.total_cost), plans_theta=_list(r.plans_theta),
+        plans_torque=_list(r.plans_torque.reshape(len(r.plans_torque), -1)), success=r.success,
+        success_rule=r.success_rule, used_safe_action=[bool(v) for v in r.used_safe_action],
+        solve_time_ms=_list(np.asarray(r.solve_times) * 1000.0),
+        timings_ms={k: _num(v) for k, v in r.timings.items()},
+    )
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    model: str
+    viser_port: int
+    sessions: int
+    recordings: bool
+
+
+class RecordingList(BaseModel):
+    enabled: bool
+    folder: str | None
+    recordings: list[dict[str, Any]]

@@ -1,0 +1,264 @@
+"""Per-browser-tab state of the explorer, safe under viser's callback thread pool.
+
+Decision: **state is per tab**. Every viser client (one browser tab) gets its own
+:class:`Session`: its own parameters (g, m, l, seed, solver, samples), its own simulator, its
+own results and its own recording. A learner moving a slider in one tab never changes what
+another tab shows, and each tab's view is consistent with its own controls. Shared between
+tabs (read-only): the :class:`~vcnode.models.predictor.Predictor` (torch inference under
+``no_grad`` does not mutate the model, so concurrent calls from several threads are safe).
+
+Concurrency within a tab. viser runs GUI callbacks on a thread pool, so two callbacks of the
+same tab can run at once (a slider dragged quickly fires many). Two rules keep them from
+racing:
+
+1. Every field of a session is read and written under ``Session._lock`` (a short critical
+   section; never held while computing).
+2. Computations are *single-flight with latest-wins coalescing*: :meth:`Session.request`
+   records the wanted job (replacing any not-yet-started one) and returns at once if a
+   computation is running; the thread that is computing picks the newest wanted job when it
+   finishes. So at most one computation runs per tab (the simulator is stateful), results
+   are shown in order, and a slider swept over 20 values computes the first and the last,
+   never a backlog of 18 stale ones. A running MPC episode is cancelled (checked every
+   control step) as soon as anything newer is requested.
+
+Results are published by the computing thread through the ``show`` callback given with the
+request (the explorer's view update), still inside the single flight, so the GUI of a tab
+is only ever written by one thread at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from vcnode.models.predictor import Predictor
+from vcnode.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
+
+JobKind = Literal["identify", "mpc"]
+
+
+@dataclass(frozen=True)
+class ExplorerParams:
+    """What a tab's controls say: g (m/s²), m (kg), l (m), the excitation seed, the solver of
+    the prediction and the number of posterior samples."""
+
+    g: float = NOMINAL["g"]
+    m: float = NOMINAL["m"]
+    l: float = NOMINAL["l"]  # noqa: E741
+    seed: int = 0
+    solver: str = "exact"
+    samples: int = 16
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        if self.samples < 0:
+            raise ValueError(f"samples must be >= 0, got {self.samples}")
+
+
+@dataclass(frozen=True)
+class _Job:
+    kind: JobKind
+    params: ExplorerParams
+    requested_at: float
+    """``time.perf_counter()`` when the control changed (for the latency benchmark)"""
+    show: Callable[[Any], None]
+
+
+class Cancelled(Exception):
+    """A computation was abandoned because something newer was requested."""
+
+
+class Session:
+    """State of one browser tab (see the module docstring for the threading rules).
+
+    ``recorder``: optional :class:`vcnode.recording.session.SessionRecording` (anything with
+    ``log_identify(result)``, ``log_mpc(result)``, ``close()``), called from the computing thread.
+    """
+
+    def __init__(self, session_id: str, predictor: Predictor, sim: PendulumSim, recorder: Any | None = None) -> None:
+        self.session_id = session_id
+        self.created = time.time()
+        self._predictor = predictor
+        self._sim = sim
+        self._recorder = recorder
+        self._lock = threading.Lock()
+        self._params = ExplorerParams()
+        self._wanted: _Job | None = None
+        self._busy = False
+        self._generation = 0  # bumped by every request; a running MPC stops when it moves on
+        self._closed = False
+        self.identify_result: IdentifyResult | None = None
+        self.mpc_result: MPCResult | None = None
+        self.identify_count = 0
+        self.mpc_count = 0
+        self.last_error: str | None = None
+        self._view: dict[str, Any] = {}
+        #: seconds from a control change to its result being shown, newest last
+        self.latencies: deque[tuple[JobKind, float]] = deque(maxlen=1000)
+
+    # -- parameters ----------------------------------------------------------------------------
+    @property
+    def params(self) -> ExplorerParams:
+        with self._lock:
+            return self._params
+
+    def update(self, **changes: Any) -> ExplorerParams:
+        """Change some controls (``g=9.0``, ``seed=3``…) and return the new parameters."""
+        with self._lock:
+            self._params = dataclasses.replace(self._params, **changes)
+            return self._params
+
+    def reset(self) -> ExplorerParams:
+        """Back to the nominal pendulum, seed 0 and the default solver and samples."""
+        with self._lock:
+            self._params = ExplorerParams()
+            return self._params
+
+    @property
+    def busy(self) -> bool:
+        with self._lock:
+            return self._busy
+
+    # -- computing -----------------------------------------------------------------------------
+    def request(self, kind: JobKind, show: Callable[[Any], None]) -> None:
+        """Ask for a computation with the current parameters; ``show(result)`` publishes it.
+
+        Returns at once when another computation of this tab is running (that thread picks
+        up the newest request when done); otherwise computes here, in the caller's thread.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._generation += 1
+            self._wanted = _Job(kind, self._params, time.perf_counter(), show)
+            if self._busy:
+                return
+            self._busy = True
+        self._drain()
+
+    def _drain(self) -> None:
+        while True:
+            with self._lock:
+                job, self._wanted = self._wanted, None
+                if job is None or self._closed:
+                    self._busy = False
+                    return
+                generation = self._generation
+            try:
+                result = self._compute(job, generation)
+                job.show(result)
+                with self._lock:
+                    self.latencies.append((job.kind, time.perf_counter() - job.requested_at))
+                    self.last_error = None
+                self._record(job.kind, result)
+            except Cancelled as exc:
+                try:
+                    job.show(exc)  # the view says the episode was abandoned
+                except Exception:
+                    pass
+                continue
+            except Exception as exc:  # a failed computation must not wedge the tab
+                with self._lock:
+                    self.last_error = f"{type(exc).__name__}: {exc}"
+                try:
+                    job.show(exc)
+                except Exception:
+                    pass
+
+    def _compute(self, job: _Job, generation: int) -> IdentifyResult | MPCResult:
+        p = job.params
+        if job.kind == "identify":
+            result = run_identify(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, solver=p.solver,
+                                  samples=p.samples)
+            with self._lock:
+                self.identify_result = result
+                self.identify_count += 1
+            return result
+
+        def should_stop() -> bool:
+            with self._lock:
+                return self._generation != generation or self._closed
+
+        mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop)
+        if mpc.cancelled:
+            raise Cancelled
+        with self._lock:
+            self.mpc_result = mpc
+            self.mpc_count += 1
+        return mpc
+
+    def _record(self, kind: JobKind, result: Any) -> None:
+        recorder = self._recorder
+        if recorder is None:
+            return
+        try:
+            if kind == "identify":
+                recorder.log_identify(result)
+            else:
+                recorder.log_mpc(result)
+        except Exception as exc:  # recording is best effort: never break the explorer
+            with self._lock:
+                self.last_error = f"recording: {exc}"
+
+    def close(self) -> None:
+        """Stop accepting work and close (flush) the recording. Safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._generation += 1
+            recorder, self._recorder = self._recorder, None
+        if recorder is not None:
+            recorder.close()
+
+    # -- inspection ----------------------------------------------------------------------------
+    def note_view(self, **values: Any) -> None:
+        """Let the view report what it shows (e.g. the MPC playback step) for :meth:`snapshot`."""
+        with self._lock:
+            self._view.update(values)
+
+    def snapshot(self) -> dict[str, Any]:
+        """JSON-safe summary for ``GET /api/sessions`` (what this tab currently shows)."""
+        with self._lock:
+            params, ident, mpc = self._params, self.identify_result, self.mpc_result
+            out: dict[str, Any] = {
+                "id": self.session_id,
+                "params": dataclasses.asdict(params),
+                "busy": self._busy,
+                "identify_count": self.identify_count,
+                "mpc_count": self.mpc_count,
+                "last_error": self.last_error,
+                "last_latency_ms": (self.latencies[-1][1] * 1000.0) if self.latencies else None,
+                "view": dict(self._view),
+            }
+        if ident is not None:
+            out["identify"] = {
+                "g": ident.g, "m": ident.m, "l": ident.l, "seed": ident.seed, "solver": ident.solver,
+                "samples": ident.samples,
+                "eigenvalues": [[float(z.real), float(z.imag)] for z in ident.eigenvalues],
+                "pred_theta": [float(v) for v in ident.pred_theta],
+                "identified_frequency": ident.identified_frequency,
+                "true_frequency": ident.true_frequency,
+                "rmse_theta": ident.rmse_theta,
+                "timings_ms": dict(ident.timings),
+            }
+        if mpc is not None:
+            out["mpc"] = {"g": mpc.g, "m": mpc.m, "l": mpc.l, "success": mpc.success,
+                          "total_cost": mpc.total_cost, "steps": int(len(mpc.torques))}
+        return out
+
+
+def latency_summary(latencies: list[float]) -> dict[str, float]:
+    """Median and p95 (ms) of latencies given in seconds."""
+    arr = np.asarray(latencies, dtype=np.float64) * 1000.0
+    if arr.size == 0:
+        return {"n": 0, "median_ms": float("nan"), "p95_ms": float("nan")}
+    return {"n": int(arr.size), "median_ms": float(np.median(arr)), "p95_ms": float(np.percentile(arr, 95))}

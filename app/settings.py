@@ -1,0 +1,50 @@
+"""Settings of the explorer server, in one typed object (env prefix ``VCNODE_``).
+
+Every field can be set from the environment (``VCNODE_PORT=8001``), from
+``vcnode-app serve`` options, or directly in tests: ``Settings(port=0, recordings=None)``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: repository root (``app/`` lives directly below it)
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+#: the shipped MuJoCo-pendulum checkpoint
+DEFAULT_MODEL = REPO_ROOT / "assets" / "models" / "mujoco-pendulum-vcnodeti"
+
+#: the page at ``/`` and its assets
+STATIC_DIR = REPO_ROOT / "static"
+
+
+class Settings(BaseSettings):
+    """Where the explorer listens, which model it loads and where it records."""
+
+    model_config = SettingsConfigDict(env_prefix="VCNODE_", extra="forbid")
+
+    host: str = "127.0.0.1"
+    """Interface of both servers (HTTP API/page and the viser websocket)."""
+    port: int = Field(8000, ge=0, le=65535)
+    """HTTP port of the page and the API; 0 picks a free port (printed on start)."""
+    viser_port: int = Field(8080, ge=0, le=65535)
+    """Port of the viser server (GUI + 3D scene, embedded in the page); 0 picks a free port."""
+    model: Path = DEFAULT_MODEL
+    """Checkpoint directory (``weights.safetensors``, ``config.json``, ``card.json``)."""
+    recordings: Path | None = REPO_ROOT / "recordings"
+    """Folder for one Rerun ``.rrd`` per browser tab, or ``None`` to record nothing."""
+    torch_threads: int = Field(1, ge=1, le=64)
+    """torch intra-op threads: the explorer's batches are tiny and tabs compute in parallel
+    threads, so one thread each avoids oversubscribing the cores."""
+    system: str = "mujoco-pendulum"
+    """Simulator that plays the true system (``vcnode.systems.get_system`` name)."""
+
+    @field_validator("recordings", mode="before")
+    @classmethod
+    def _off_means_none(cls, value: object) -> object:
+        if isinstance(value, str) and value.strip().lower() in ("", "off", "none", "false", "0"):
+            return None
+        return value

@@ -1,0 +1,118 @@
+"""Controllers: the true-dynamics references swing a pendulum up and hold it; the learned
+latent MPC (shipped checkpoint) produces bounded controls, reports its solver status, and
+turns bad inputs into the safe action instead of raising."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vcnode.evaluate.control import success_cadm, success_strict
+from vcnode.mpc.closed_loop import excitation_actions, run_batch
+from vcnode.mpc.energy_lqr import EnergyLQRController, pendulum_linearisation
+from vcnode.mpc.reference_ilqr import ILQRController
+from vcnode.systems.pendulum import Pendulum
+
+#: the checkpoint the learned-controller tests run against (shipped by the training task)
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "models" / "mujoco-pendulum-vcnodeti"
+
+
+def shipped_predictor():
+    from vcnode.models.checkpoint import load_checkpoint
+    from vcnode.models.predictor import Predictor
+
+    assert SHIPPED_MODEL.is_dir(), f"shipped model missing: {SHIPPED_MODEL} (the training task ships it)"
+    return Predictor(load_checkpoint(SHIPPED_MODEL))
+
+
+def _strict(ep):
+    return success_strict(ep.theta, ep.state[..., 1])
+
+
+@pytest.mark.parametrize("name", ["energy_lqr", "ilqr"])
+def test_references_swing_up_a_nominal_pendulum_from_hanging_down(name):
+    system = Pendulum()
+    params = system.nominal_params(1)
+    cls = {"energy_lqr": EnergyLQRController, "ilqr": ILQRController}[name]
+    ep = run_batch(system, params, system.initial_state(None, 1, "down"), cls(params), steps=200,
+                   excitation=excitation_actions(0, 1))
+    assert _strict(ep).all() and success_cadm(ep.theta).all()
+    assert ep.returns[0] > -1000  # a stuck pendulum costs ≈ π² per step: about -1970
+
+
+def test_references_hold_randomised_instances_from_gym_starts():
+    system = Pendulum()
+    rng = np.random.default_rng(3)
+    params = np.column_stack([rng.uniform(7, 13, 6), rng.uniform(0.7, 1.3, 6), rng.uniform(0.7, 1.3, 6)])
+    s0 = system.initial_state(np.random.default_rng(4), 6, "gym")
+    for ctrl in (EnergyLQRController(params), ILQRController(params)):
+        ep = run_batch(system, params, s0, ctrl, steps=200)
+        assert success_cadm(ep.theta).mean() >= 5 / 6, ctrl.name
+
+
+def test_energy_lqr_gain_stabilises_the_linearisation():
+    params = np.array([[10.0, 1.0, 1.0], [16.0, 1.6, 0.4], [4.0, 0.4, 1.6]])
+    A, B = pendulum_linearisation(params)
+    K = EnergyLQRController(params).K
+    for i in range(3):
+        assert np.abs(np.linalg.eigvals(A[i] - B[i] @ K[i])).max() < 1.0
+        assert np.abs(np.linalg.eigvals(A[i])).max() > 1.0  # upright is unstable without it
+
+
+def test_ilqr_plan_lowers_the_true_horizon_cost():
+    from vcnode.mpc.reference_ilqr import _rollout
+
+    params = Pendulum().nominal_params(3)
+    state = np.array([[2.0, 0.0], [-1.0, 2.0], [3.0, -1.0]])
+    ctrl = ILQRController(params)
+    U = ctrl.plan(state, iterations=20)
+    _, zero_cost = _rollout(state, np.zeros_like(U), params)
+    _, plan_cost = _rollout(state, U, params)
+    assert np.all(plan_cost < zero_cost) and np.all(np.abs(U) <= 2.0)
+
+
+def test_learned_controller_acts_within_bounds_and_reports_status():
+    from vcnode.mpc.controllers import LatentMPCController
+
+    ctrl = LatentMPCController(shipped_predictor())
+    system = Pendulum()
+    E = 3
+    params = system.nominal_params(E)
+    ep = run_batch(system, params, system.initial_state(np.random.default_rng(0), E, "gym"), ctrl, steps=40,
+                   excitation=excitation_actions(1, E))
+    assert np.all(np.abs(ep.u) <= 2.0)
+    assert np.isfinite(ep.qp_s[:, 30:]).all() and np.isnan(ep.qp_s[:, :30]).all()
+    assert ep.used_safe_action[:, 30:].mean() < 0.1
+    # single-instance interface
+    u, info = ctrl.act(ep.obs[0, 10:40], ep.u[0, 10:40], ep.obs[0, 40])
+    assert u.shape == (1,) and abs(u[0]) <= 2.0 and info["solved"] and info["plan"].shape == (24, 1)
+
+
+def test_learned_controller_takes_the_safe_action_on_bad_input():
+    from vcnode.mpc.controllers import LatentMPCController
+
+    ctrl = LatentMPCController(shipped_predictor())
+    obs_hist = np.tile([[-1.0, 0.0, 0.0]], (30, 1))
+    u_hist = np.zeros((30, 1))
+    obs_hist[5, 2] = np.nan
+    u, info = ctrl.act(obs_hist, u_hist, np.array([-1.0, 0.0, 0.0]))
+    assert info["used_safe_action"] and not info["solved"]
+    assert u.shape == (1,) and u[0] == 0.0
+    u, info = ctrl.act(obs_hist[:, :2], u_hist, np.array([-1.0, 0.0, 0.0]))  # wrong shape
+    assert info["used_safe_action"] and "identify_error" in info["status"]
+
+
+def test_gauss_newton_latent_cost_equals_the_task_cost_at_its_linearisation_points():
+    from vcnode.mpc.cost import gauss_newton_stage_costs
+
+    model = shipped_predictor()
+    th = np.array([0.0, 0.3, -1.0, 2.0, 3.0])
+    w = np.array([0.0, 1.0, -2.0, 3.0, 0.5])
+    z_bar = model.encode(np.stack([np.cos(th), np.sin(th), w], axis=1))[None].astype(np.float64)
+    Q, z_t = gauss_newton_stage_costs(model, z_bar, ridge=0.0, target=np.zeros(2))
+    x = model.decode(z_bar[0].astype(np.float32)).astype(np.float64)
+    task = np.arctan2(x[:, 1], x[:, 0]) ** 2 + 0.1 * x[:, 2] ** 2
+    d = z_bar[0] - z_t[0]
+    lifted = np.einsum("ki,kij,kj->k", d, Q[0], d)
+    np.testing.assert_allclose(lifted, task, rtol=1e-3, atol=1e-4)
+    assert np.all(np.linalg.eigvalsh(Q[0]) > -1e-9)  # positive semi-definite

@@ -1,0 +1,89 @@
+"""``vcnode-app evaluate control`` runs end to end on a handful of instances (subprocess,
+real simulators and solver, the shipped checkpoint) and its JSON has the documented keys
+with values in range; bad arguments give one error line."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from test_controllers import SHIPPED_MODEL
+from vcnode.evaluate.control import success_cadm, success_strict
+
+CLI = [sys.executable, "-m", "app.cli", "evaluate", "control"]
+METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "n"}
+LATENCY = {"identify_single", "identify_batched_per_instance", "qp", "total_single"}
+
+
+def test_success_rules():
+    T = 201
+    up = np.zeros((1, T))
+    late = np.full((1, T), np.pi)
+    late[0, 120:] = 0.05  # upright for the last 81 states only
+    wobbly = np.zeros((1, T))
+    wobbly[0, -10] = 0.2
+    assert success_cadm(up)[0] and not success_cadm(late)[0] and success_cadm(wobbly)[0]
+    assert success_strict(up, np.zeros((1, T)))[0] and success_strict(late, np.zeros((1, T)))[0]
+    assert not success_strict(wobbly, np.zeros((1, T)))[0]
+    assert not success_strict(up, np.full((1, T), 0.6))[0]
+
+
+def test_evaluate_control_json_has_the_documented_keys(tmp_path):
+    png = tmp_path / "control.png"
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run(CLI + ["--model", str(SHIPPED_MODEL), "--instances", "4", "--seed", "3", "--chunk", "2",
+                                 "--json", "--no-progress", "--png", str(png)],
+                          capture_output=True, text=True, env=env, cwd=repo, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    assert out["instances"] == 4 and out["seed"] == 3 and out["steps"] == 200 and out["horizon"] == 24
+    assert out["wall_time_s"] > 0 and out["png"] == str(png) and png.stat().st_size > 10_000
+    assert set(out["params"]) == {"g", "m", "l"}
+    for name, (nominal, s) in {"g": (10.0, out["params"]["g"]), "m": (1.0, out["params"]["m"]),
+                               "l": (1.0, out["params"]["l"])}.items():
+        assert 0.4 * nominal <= s["min"] <= s["mean"] <= s["max"] <= 1.6 * nominal, name
+    assert set(out["results"]) == {"gym", "down"}
+    for start, per in out["results"].items():
+        assert set(per) == {"vcnode", "ilqr", "energy_lqr"}
+        for name, m in per.items():
+            assert set(m) == METRICS
+            assert m["n"] == 4
+            assert 0.0 <= m["success_cadm"] <= 1.0 and 0.0 <= m["success_strict"] <= 1.0
+            assert 0.0 <= m["safe_action_rate"] <= 1.0
+            assert -200 * (np.pi**2 + 0.1 * 64 + 0.004) <= m["return_mean"] <= 0.0 and m["return_std"] >= 0.0
+        # the references know the true dynamics: from Gymnasium's starts they all swing up
+    assert out["results"]["gym"]["energy_lqr"]["success_cadm"] >= 0.75
+    assert set(out["latency_ms"]) == LATENCY
+    for v in out["latency_ms"].values():
+        assert 0.0 < v["median"] <= v["p95"] < 10_000
+
+
+def test_references_only_run_needs_no_model(tmp_path):
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run(CLI + ["--model", "unused", "--instances", "2", "--controllers", "energy_lqr",
+                                 "--starts", "down", "--workers", "1", "--json", "--no-progress"],
+                          capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    assert set(out["results"]) == {"down"} and set(out["results"]["down"]) == {"energy_lqr"}
+    assert out["latency_ms"] is None and out["png"] is None
+
+
+def test_bad_arguments_give_one_error_line(tmp_path):
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    for args, needle in [
+        (["--model", str(tmp_path / "missing"), "--instances", "2"], "checkpoint directory not found"),
+        (["--model", str(tmp_path), "--instances", "0"], "--instances"),
+        (["--model", str(tmp_path), "--instances", "ten"], "--instances must be an integer"),
+        (["--model", str(tmp_path), "--controllers", "pid"], "--controllers"),
+        (["--model", str(tmp_path), "--instances", "2"], "error:"),  # a folder that is no checkpoint
+    ]:
+        proc = subprocess.run(CLI + args, capture_output=True, text=True, env=env, cwd=repo, timeout=120)
+        assert proc.returncode == 1, (args, proc.stderr)
+        assert needle in proc.stderr and "Traceback" not in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

@@ -1,0 +1,342 @@
+"""Closed-loop control evaluation: the learned latent MPC against true-dynamics references.
+
+Setup: ``N`` instances with g, m, l from :func:`vcnode.data.randomize.sample_params`
+(N(nominal, 30 %) truncated to 0.4–1.6× by resampling), seeded by ``seed``; two start sets on
+the same instances: ``gym`` (Pendulum-v1's reset: θ ~ U(-π, π), θ̇ ~ U(-1, 1)) and ``down``
+(hanging at rest). Episodes of 200 steps; the first 30 apply the same seeded Perlin
+excitation for every controller (:func:`vcnode.mpc.closed_loop.excitation_actions`), so the
+comparison isolates the controllers. Controllers: ``vcnode`` (the learned latent MPC,
+horizon 24, re-identified every step from the last 30 steps), ``ilqr`` (true-dynamics
+iLQR MPC, horizon 24, same cost), ``energy_lqr`` (energy shaping + LQR, true parameters).
+
+Success rules, on the wrapped angle θ(t), t = 0 … 200 (the states visited):
+``cadm``: |θ| < π/3 for at least 100 consecutive steps (CaDM's pendulum rule);
+``strict``: |θ| < 0.1 rad and |θ̇| < 0.5 rad/s at every one of the last 50 states.
+
+Parallelism: instances are split into chunks; each (start set, controller, chunk) is one task
+run by a pool of ``workers`` processes (one torch thread each); inside a task the
+identification and condensing are batched over the chunk's instances and the QPs are solved
+one by one with OSQP.
+
+JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
+
+- ``model`` (str), ``system`` (str), ``instances`` (int), ``seed`` (int), ``steps`` (200),
+  ``excitation_steps`` (30), ``horizon`` (24), ``workers`` (int), ``wall_time_s`` (float)
+- ``params``: per parameter name ``{"mean", "min", "max"}`` of the sampled values
+- ``results``: ``{start: {controller: metrics}}`` with start in ``gym``, ``down`` and
+  controller in ``vcnode``, ``ilqr``, ``energy_lqr``; ``metrics`` =
+  ``success_cadm`` (fraction in [0, 1]), ``success_strict`` (fraction), ``return_mean``,
+  ``return_std`` (Gymnasium return: minus the summed cost over all 200 steps, ≤ 0),
+  ``safe_action_rate`` (fraction of controlled steps that took the QP's safe action; 0 for
+  the references), ``n`` (episodes)
+- ``latency_ms`` (learned controller, per control step and instance, milliseconds):
+  ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``
+  (batched call time / chunk size), ``qp`` (per-instance planning: its share of the batched
+  cost linearisation, Riccati terminal and condensing, plus its OSQP solve),
+  ``total_single`` (identify_single + qp of the single-instance probe); each
+  ``{"median", "p95"}``
+- ``png`` (str or null): the figure written (return histograms, θ(t) traces)
+- ``config``: the :class:`ControlEvalConfig` used, field by field
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CONTROLLERS = ("vcnode", "ilqr", "energy_lqr")
+STARTS = ("gym", "down")
+#: instances whose θ(t) is kept for the figure
+TRACE_INSTANCES = 8
+
+
+@dataclass(frozen=True)
+class ControlEvalConfig:
+    """Settings of one control evaluation (saved into the JSON as given)."""
+
+    #: checkpoint directory of the learned model
+    model: str
+    instances: int = 100
+    seed: int = 0
+    #: simulated system: "pendulum" (batched numpy) or "mujoco-pendulum"
+    system: str = "pendulum"
+    steps: int = 200
+    excitation_steps: int = 30
+    horizon: int = 24
+    controllers: tuple[str, ...] = CONTROLLERS
+    starts: tuple[str, ...] = STARTS
+    workers: int = 2
+    #: instances per task (batched identification size)
+    chunk: int = 250
+    #: control steps of the single-instance latency probe
+    latency_steps: int = 60
+    png: str | None = None
+    progress: bool = True
+    #: learned-controller settings (see vcnode.mpc.controllers.LatentMPCConfig)
+    controller_options: dict = field(default_factory=dict)
+
+
+def success_cadm(theta: np.ndarray, window: int = 100, limit: float = np.pi / 3) -> np.ndarray:
+    """CaDM's rule: |θ| < π/3 for ``window`` consecutive steps. ``theta (E, T)`` -> bool (E,)."""
+    inside = np.abs(theta) < limit
+    run = np.zeros(len(theta), dtype=int)
+    best = np.zeros(len(theta), dtype=int)
+    for t in range(theta.shape[1]):
+        run = np.where(inside[:, t], run + 1, 0)
+        best = np.maximum(best, run)
+    return best >= window
+
+
+def success_strict(theta: np.ndarray, theta_dot: np.ndarray, last: int = 50) -> np.ndarray:
+    """|θ| < 0.1 and |θ̇| < 0.5 at each of the last ``last`` states. ``(E, T)`` -> bool (E,)."""
+    return np.all(np.abs(theta[:, -last:]) < 0.1, axis=1) & np.all(np.abs(theta_dot[:, -last:]) < 0.5, axis=1)
+
+
+# ----------------------------------------------------------------------------- workers
+_MODEL_CACHE: dict[str, Any] = {}
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _predictor(path: str):
+    if path not in _MODEL_CACHE:
+        from vcnode.models.checkpoint import load_checkpoint
+        from vcnode.models.predictor import Predictor
+
+        _MODEL_CACHE[path] = Predictor(load_checkpoint(path))
+    return _MODEL_CACHE[path]
+
+
+def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
+    """Build controller ``name`` for instances with ``params (E, 3)``."""
+    if name == "vcnode":
+        from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+
+        return LatentMPCController(
+            _predictor(cfg.model), LatentMPCConfig(horizon=cfg.horizon, history=cfg.excitation_steps, **cfg.controller_options)
+        )
+    if name == "ilqr":
+        from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
+
+        return ILQRController(params, ILQRConfig(horizon=cfg.horizon))
+    if name == "energy_lqr":
+        from vcnode.mpc.energy_lqr import EnergyLQRController
+
+        return EnergyLQRController(params)
+    raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+def _run_task(task: dict) -> dict:
+    from vcnode.mpc.closed_loop import run_batch
+    from vcnode.systems import get_system
+
+    cfg: ControlEvalConfig = task["cfg"]
+    system = get_system(cfg.system)
+    params, state0, exc = task["params"], task["state0"], task["excitation"]
+    controller = make_controller(task["controller"], params, cfg)
+    ep = run_batch(system, params, state0, controller, steps=cfg.steps, excitation=exc, history=cfg.excitation_steps)
+    theta, theta_dot = ep.theta, ep.state[..., 1]
+    ctrl = slice(ep.excitation_steps, cfg.steps)
+    keep = task["index"] < TRACE_INSTANCES
+    return {
+        "start": task["start"],
+        "controller": task["controller"],
+        "index": task["index"],
+        "returns": ep.returns,
+        "cadm": success_cadm(theta),
+        "strict": success_strict(theta, theta_dot),
+        "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
+        "qp_s": ep.qp_s[:, ctrl].ravel(),
+        "identify_per_instance_s": ep.identify_s[ctrl] / len(params),
+        "trace_index": task["index"][keep],
+        "trace_theta": theta[keep],
+    }
+
+
+def _stats_ms(seconds: np.ndarray) -> dict[str, float]:
+    s = np.asarray(seconds, dtype=np.float64)
+    s = s[np.isfinite(s)]
+    if s.size == 0:
+        return {"median": float("nan"), "p95": float("nan")}
+    return {"median": float(np.median(s) * 1e3), "p95": float(np.percentile(s, 95) * 1e3)}
+
+
+def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray, excitation: np.ndarray) -> dict:
+    """Single-instance latencies of the learned controller (one episode, ``latency_steps``
+    controlled steps, this process). Returns ``{"identify_s", "qp_s"}`` arrays."""
+    import torch
+
+    from vcnode.mpc.closed_loop import run_batch
+    from vcnode.systems import get_system
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in the workers
+    controller = make_controller("vcnode", params[:1], cfg)
+    steps = cfg.excitation_steps + cfg.latency_steps
+    ep = run_batch(get_system(cfg.system), params[:1], state0[:1], controller, steps=steps,
+                   excitation=excitation[:1], history=cfg.excitation_steps)
+    torch.set_num_threads(threads)
+    ctrl = slice(cfg.excitation_steps, steps)
+    return {"identify_s": ep.identify_s[ctrl], "qp_s": ep.qp_s[0, ctrl]}
+
+
+# ----------------------------------------------------------------------------- main entry
+def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
+    """Run the evaluation described in the module docstring; returns the JSON-safe dict."""
+    from tqdm import tqdm
+
+    from vcnode.data.randomize import sample_params
+    from vcnode.mpc.closed_loop import excitation_actions
+    from vcnode.systems import get_system
+
+    if cfg.instances < 1:
+        raise ValueError(f"instances must be at least 1, got {cfg.instances}")
+    for c in cfg.controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+    for s in cfg.starts:
+        if s not in STARTS:
+            raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
+    if "vcnode" in cfg.controllers:
+        _predictor(cfg.model)  # fail early with the checkpoint's own message
+    t_start = time.perf_counter()
+    system = get_system(cfg.system)
+    N = cfg.instances
+    params = sample_params(system, N, np.random.default_rng(cfg.seed))
+    starts = {
+        "gym": system.initial_state(np.random.default_rng(cfg.seed + 1), N, "gym"),
+        "down": system.initial_state(np.random.default_rng(cfg.seed + 1), N, "down"),
+    }
+    excitation = excitation_actions(cfg.seed + 2, N, cfg.excitation_steps)
+
+    tasks = []
+    for start in cfg.starts:
+        for controller in cfg.controllers:
+            for lo in range(0, N, cfg.chunk):
+                idx = np.arange(lo, min(N, lo + cfg.chunk))
+                tasks.append(dict(cfg=cfg, start=start, controller=controller, index=idx, params=params[idx],
+                                  state0=starts[start][idx], excitation=excitation[idx]))
+    # the learned controller's tasks are the slowest: hand them out first
+    tasks.sort(key=lambda t: t["controller"] != "vcnode")
+    outputs: list[dict] = []
+    bar = tqdm(total=len(cfg.starts) * len(cfg.controllers) * N, unit="episode", disable=not cfg.progress,
+               desc="evaluate control")
+    if cfg.workers > 1 and len(tasks) > 1:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(cfg.workers, initializer=_worker_init) as pool:
+            for out in pool.imap_unordered(_run_task, tasks):
+                outputs.append(out)
+                bar.update(len(out["index"]))
+    else:
+        for task in tasks:
+            out = _run_task(task)
+            outputs.append(out)
+            bar.update(len(out["index"]))
+    bar.close()
+
+    probe = None
+    if "vcnode" in cfg.controllers and cfg.latency_steps > 0:
+        probe = latency_probe(cfg, params, starts[cfg.starts[0]], excitation)
+    wall = time.perf_counter() - t_start
+
+    results: dict[str, dict[str, Any]] = {}
+    merged: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    for start in cfg.starts:
+        results[start] = {}
+        for controller in cfg.controllers:
+            outs = sorted((o for o in outputs if o["start"] == start and o["controller"] == controller),
+                          key=lambda o: o["index"][0])
+            m = {k: np.concatenate([o[k] for o in outs]) for k in
+                 ("returns", "cadm", "strict", "safe", "qp_s", "identify_per_instance_s", "trace_index")}
+            m["trace_theta"] = np.concatenate([o["trace_theta"] for o in outs]) if outs else np.zeros((0, cfg.steps + 1))
+            merged[(start, controller)] = m
+            results[start][controller] = {
+                "success_cadm": float(m["cadm"].mean()),
+                "success_strict": float(m["strict"].mean()),
+                "return_mean": float(m["returns"].mean()),
+                "return_std": float(m["returns"].std()),
+                "safe_action_rate": float(m["safe"].mean()),
+                "n": int(len(m["returns"])),
+            }
+    latency = None
+    if "vcnode" in cfg.controllers:
+        qp_all = np.concatenate([merged[(s, "vcnode")]["qp_s"] for s in cfg.starts])
+        idb = np.concatenate([merged[(s, "vcnode")]["identify_per_instance_s"] for s in cfg.starts])
+        latency = {
+            "identify_single": _stats_ms(probe["identify_s"]) if probe else _stats_ms(np.array([])),
+            "identify_batched_per_instance": _stats_ms(idb),
+            "qp": _stats_ms(qp_all),
+            "total_single": _stats_ms(probe["identify_s"] + probe["qp_s"]) if probe else _stats_ms(np.array([])),
+        }
+    png = None
+    if cfg.png:
+        png = str(write_figure(cfg.png, merged, cfg))
+    return {
+        "model": cfg.model,
+        "system": cfg.system,
+        "instances": N,
+        "seed": cfg.seed,
+        "steps": cfg.steps,
+        "excitation_steps": cfg.excitation_steps,
+        "horizon": cfg.horizon,
+        "workers": cfg.workers,
+        "wall_time_s": float(wall),
+        "params": {
+            name: {"mean": float(params[:, i].mean()), "min": float(params[:, i].min()), "max": float(params[:, i].max())}
+            for i, name in enumerate(system.param_names)
+        },
+        "results": results,
+        "latency_ms": latency,
+        "png": png,
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
+    }
+
+
+def write_figure(path: str | Path, merged: dict, cfg: ControlEvalConfig) -> Path:
+    """Return histograms (one panel per start set, all controllers) and θ(t) traces of the
+    first instances (one panel per start set and controller). Writes a PNG; returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nS, nC = len(cfg.starts), len(cfg.controllers)
+    fig, axes = plt.subplots(nS, 1 + nC, figsize=(4 * (1 + nC), 3.2 * nS), squeeze=False)
+    t = np.arange(cfg.steps + 1) * 0.05
+    for r, start in enumerate(cfg.starts):
+        ax = axes[r, 0]
+        lows = min(float(merged[(start, c)]["returns"].min()) for c in cfg.controllers)
+        bins = np.linspace(lows, 0.0, 40)
+        for c in cfg.controllers:
+            ax.hist(merged[(start, c)]["returns"], bins=bins, alpha=0.5, label=c)
+        ax.set_title(f"returns, start '{start}'")
+        ax.set_xlabel("return")
+        ax.legend(fontsize=7)
+        for k, c in enumerate(cfg.controllers):
+            ax = axes[r, 1 + k]
+            for th in merged[(start, c)]["trace_theta"]:
+                th = th.astype(np.float64).copy()
+                th[1:][np.abs(np.diff(th)) > np.pi] = np.nan  # no vertical lines at the ±π wrap
+                ax.plot(t, th, lw=0.8)
+            ax.axvspan(0, cfg.excitation_steps * 0.05, color="0.9")
+            ax.set_ylim(-np.pi, np.pi)
+            ax.set_title(f"θ(t) {c}, start '{start}'")
+            ax.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+__all__ = ["CONTROLLERS", "STARTS", "ControlEvalConfig", "evaluate_control", "success_cadm", "success_strict", "write_figure"]

@@ -1,0 +1,289 @@
+"""Few-shot identification benchmark: 30 observed steps identify, the next 30 are predicted.
+
+Setup. ``episodes`` fresh random instances of the checkpoint's system, generated like its
+training data (each training file's generation config from ``card.json``: actions, start
+mode, episode length; episodes split in proportion; a new seed per file derived from
+``seed``), one window of 61 steps per instance at a seeded random offset. Every model sees
+the same windows: context ``x[0:30], u[0:30]``, current state ``x[30]``, future controls
+``u[30:60]``; it predicts ``x[31:61]`` with the posterior mean (``samples=0``) and the
+``exact`` solver (zero-order hold; models with a non-linear field use their own solver).
+Each model normalises its inputs with its own statistics; the oracle also gets the true
+parameters of each instance.
+
+Measure (the paper's): RMSE in **min-max normalised units of the evaluated model's
+(``--model``) training statistics**, over all observation features (pendulum: cos θ, sin θ,
+θ̇), all 30 predicted steps and all windows: ``sqrt(mean((x̂_n − x_n)²))`` with
+``x_n = (x − min) / (max − min)``. ``hold`` is the trivial prediction ``x̂_t = x[30]``.
+
+Latency: one identify call plus one 30-step predict call (normalised torch tensors,
+``torch.no_grad``, float32, ``torch.get_num_threads()`` threads), at batch 1 and batch 256,
+for each solver; the fastest of repeated calls after a warm-up (the least disturbed by other
+processes on a shared machine), in milliseconds.
+
+JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints it):
+
+- ``model`` (str, path), ``kind`` (str), ``system`` (str), ``episodes`` (int), ``seed`` (int),
+  ``context`` (30), ``horizon`` (30), ``features`` (list of observation names),
+  ``measure`` (str, the sentence above), ``data`` (list of the generation configs used)
+- ``rmse``: ``{name: float}`` for every model evaluated (the main one first) and ``"hold"``
+- ``models``: ``{name: {"path", "kind", "rmse", "rmse_per_feature": {feature: float},
+  "rmse_per_step": [30 floats], "latency_ms": {solver: {"batch_1": ms, "batch_256": ms}}}}``;
+  a latency is ``null`` where a model does not support a solver
+- ``hold_rmse`` (float), ``threads`` (int), ``torch`` (str), ``wall_time_s`` (float)
+
+Model names are the checkpoint folder names (e.g. ``mujoco-pendulum-vcnodeti``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from vcnode.data.generate import DatasetError, GenerateConfig, generate_dataset
+from vcnode.data.windows import CONTEXT, HORIZON, WINDOW
+from vcnode.models.checkpoint import CheckpointError, Loaded, load_checkpoint, normalizers_from_dict
+
+SOLVERS = ("exact", "euler", "rk4", "dopri5")
+LATENCY_BATCHES = (1, 256)
+#: the folder of shipped checkpoints, searched for baselines
+ASSETS_MODELS = Path(__file__).resolve().parents[2] / "assets" / "models"
+FEATURES = {
+    "pendulum": ["cos_theta", "sin_theta", "theta_dot"],
+    "mujoco-pendulum": ["cos_theta", "sin_theta", "theta_dot"],
+    "cartpole": ["x", "x_dot", "cos_theta", "sin_theta", "theta_dot"],
+    "spiral": ["x1", "x2"],
+}
+#: systems with the same observations and dynamics (mujoco-pendulum's default mode is Pendulum-v1)
+_FAMILY = {"mujoco-pendulum": "pendulum"}
+MEASURE = ("RMSE of the 30 predicted observations x[31:61] from x[30] and u[30:60] after identifying on "
+           "x[0:30], u[0:30]; min-max normalised units of the evaluated model's training statistics; over all "
+           "observation features, 30 steps and all windows; posterior mean, exact (ZOH) solver")
+
+
+class BenchmarkError(ValueError):
+    """The benchmark cannot run as asked; the message says why."""
+
+
+def _family(system: str | None) -> str | None:
+    return _FAMILY.get(system, system) if system else system
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint folder, or a training run folder holding ``best/``."""
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path
+    if (path / "best" / "config.json").is_file():
+        return path / "best"
+    raise BenchmarkError(f"{path}: no checkpoint here (expected config.json, or best/config.json of a run)")
+
+
+def discover_baselines(main: Path, loaded: Loaded, models_dir: Path = ASSETS_MODELS,
+                       select: Sequence[str] | None = None) -> list[Path]:
+    """Checkpoints under ``models_dir`` for the same system family and observation size as the
+    main one, other than it. ``select``: kinds or folder names to keep (None = all)."""
+    if not models_dir.is_dir():
+        return []
+    wanted = None if select is None else {s.replace("-", "_") for s in select}
+    found = []
+    for cfg in sorted(models_dir.glob("*/config.json")):
+        folder = cfg.parent
+        if folder.resolve() == main.resolve():
+            continue
+        try:
+            other = load_checkpoint(folder)
+        except CheckpointError:
+            continue
+        if _family(other.system) != _family(loaded.system):
+            continue
+        if int(other.model.config.obs_dim) != int(loaded.model.config.obs_dim):
+            continue
+        if wanted is not None and other.kind.replace("-", "_") not in wanted and folder.name.replace("-", "_") not in wanted:
+            continue
+        found.append(folder)
+    return found
+
+
+def heldout_windows(loaded: Loaded, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+    """Fresh instances generated like the checkpoint's training data, one window each:
+    raw ``x (W, 61, dx)``, ``u (W, 61, du)``, ``params (W, P)`` and the generation configs."""
+    system = loaded.system
+    if not system:
+        raise BenchmarkError("the checkpoint names no system; cannot generate held-out instances")
+    files = (loaded.card.get("data") or {}).get("files") or []
+    configs = [f.get("config") or {} for f in files if isinstance(f, dict)]
+    if not configs:
+        configs = [dict(system=system, actions="mixed", start="default", steps=200)]
+    weights = np.array([max(1, int((f or {}).get("episodes", 1))) for f in (files or [{}])], dtype=float)
+    weights = weights[: len(configs)] / weights[: len(configs)].sum()
+    counts = np.floor(weights * episodes).astype(int)
+    counts[0] += episodes - counts.sum()
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 2]))
+    xs, us, ps, used = [], [], [], []
+    for i, (c, n) in enumerate(zip(configs, counts)):
+        if n <= 0:
+            continue
+        child = int(np.random.SeedSequence([int(seed), i]).generate_state(1)[0])
+        steps = max(WINDOW, int(c.get("steps", WINDOW)))
+        gen = GenerateConfig(system=system, episodes=int(n), steps=steps, seed=child,
+                             actions=str(c.get("actions", "mixed")), start=str(c.get("start", "default")),
+                             randomize=bool(c.get("randomize", True)))
+        try:
+            ds = generate_dataset(gen)
+        except DatasetError as exc:
+            raise BenchmarkError(f"cannot generate held-out data: {exc}") from None
+        start = rng.integers(0, steps - WINDOW + 1, size=int(n))
+        idx = start[:, None] + np.arange(WINDOW)[None, :]
+        rows = np.arange(int(n))[:, None]
+        xs.append(ds.x[rows, idx])
+        us.append(ds.u[rows, idx])
+        ps.append(ds.params)
+        used.append(dataclasses.asdict(gen))
+    return np.concatenate(xs), np.concatenate(us), np.concatenate(ps), used
+
+
+class _Runner:
+    """One checkpoint with its own normalisers, run in normalised torch units."""
+
+    def __init__(self, loaded: Loaded) -> None:
+        self.loaded = loaded
+        self.model = loaded.model.float().eval()
+        cfg = self.model.config
+        self.x_norm, self.u_norm = normalizers_from_dict(loaded.normalizer, int(cfg.obs_dim), int(cfg.action_dim))
+        self.oracle = bool(getattr(self.model, "needs_params", False))
+
+    def tensors(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        xt = torch.as_tensor(self.x_norm.transform(x), dtype=torch.float32)
+        ut = torch.as_tensor(self.u_norm.transform(u), dtype=torch.float32)
+        kw = dict(params=torch.as_tensor(p, dtype=torch.float32)) if self.oracle else {}
+        return xt, ut, kw
+
+    @torch.no_grad()
+    def identify_predict(self, xt: torch.Tensor, ut: torch.Tensor, kw: dict, solver: str) -> torch.Tensor:
+        """One identify and one 30-step predict; the normalised prediction (B, 30, dx)."""
+        self.model.identify(xt[:, :CONTEXT], ut[:, :CONTEXT], **kw)
+        return self.model.predict(xt[:, :CONTEXT], ut[:, :CONTEXT], xt[:, CONTEXT],
+                                  ut[:, CONTEXT:CONTEXT + HORIZON], samples=0, solver=solver, **kw)[0]
+
+    @torch.no_grad()
+    def predict_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """Raw predictions of ``x[:, 31:61]``, (W, 30, dx)."""
+        out = []
+        for lo in range(0, len(x), chunk):
+            xt, ut, kw = self.tensors(x[lo:lo + chunk], u[lo:lo + chunk], p[lo:lo + chunk])
+            pred = self.model.predict(xt[:, :CONTEXT], ut[:, :CONTEXT], xt[:, CONTEXT],
+                                      ut[:, CONTEXT:CONTEXT + HORIZON], samples=0, solver="exact", **kw)[0]
+            out.append(self.x_norm.inverse(pred.double().numpy()))
+        return np.concatenate(out)
+
+
+def rmse_report(pred_n: np.ndarray, target_n: np.ndarray, features: list[str]) -> dict[str, Any]:
+    """RMSE overall, per feature and per step of normalised ``pred_n``/``target_n`` (W, H, dx)."""
+    sq = (pred_n - target_n) ** 2
+    return dict(rmse=float(np.sqrt(sq.mean())),
+                rmse_per_feature={f: float(v) for f, v in zip(features, np.sqrt(sq.mean(axis=(0, 1))))},
+                rmse_per_step=[float(v) for v in np.sqrt(sq.mean(axis=(0, 2)))])
+
+
+def measure_latency(runner: _Runner, x: np.ndarray, u: np.ndarray, p: np.ndarray,
+                    solvers: Sequence[str] = SOLVERS, batches: Sequence[int] = LATENCY_BATCHES,
+                    repeats: int = 15) -> dict[str, dict[str, float | None]]:
+    """Best-of-``repeats`` milliseconds of :meth:`_Runner.identify_predict` per solver and batch."""
+    out: dict[str, dict[str, float | None]] = {}
+    for solver in solvers:
+        out[solver] = {}
+        for b in batches:
+            idx = np.arange(b) % len(x)
+            xt, ut, kw = runner.tensors(x[idx], u[idx], p[idx])
+            try:
+                runner.identify_predict(xt, ut, kw, solver)  # warm-up
+            except (ValueError, NotImplementedError, KeyError, RuntimeError):
+                out[solver][f"batch_{b}"] = None
+                continue
+            times = []
+            n = repeats if b <= 16 else max(3, repeats // 3)
+            for _ in range(n):
+                t0 = time.perf_counter()
+                runner.identify_predict(xt, ut, kw, solver)
+                times.append(time.perf_counter() - t0)
+            out[solver][f"batch_{b}"] = round(1000.0 * min(times), 3)
+    return out
+
+
+def run_identify_benchmark(
+    model: str | Path,
+    episodes: int = 1000,
+    seed: int = 12345,
+    baselines: Sequence[str] | None = None,
+    models_dir: str | Path = ASSETS_MODELS,
+    solvers: Sequence[str] = SOLVERS,
+    latency: bool = True,
+    repeats: int = 15,
+) -> dict[str, Any]:
+    """Run the benchmark of the module docstring for checkpoint ``model`` and the baselines found
+    under ``models_dir`` (``baselines``: kinds/folder names to keep; None = all; [] = none).
+    Raises :class:`BenchmarkError` or ``CheckpointError`` with one readable message."""
+    t_start = time.perf_counter()
+    if not isinstance(episodes, int) or episodes <= 0:
+        raise BenchmarkError(f"episodes must be a positive integer, got {episodes!r}")
+    if seed < 0:
+        raise BenchmarkError(f"seed must be non-negative, got {seed}")
+    bad = sorted(set(solvers) - set(SOLVERS))
+    if bad:
+        raise BenchmarkError(f"unknown solver(s) {bad}; choose from {', '.join(SOLVERS)}")
+    main_dir = resolve_checkpoint(model)
+    main = load_checkpoint(main_dir)
+    others = [] if baselines is not None and len(baselines) == 0 else discover_baselines(
+        main_dir, main, Path(models_dir), baselines)
+    x, u, p, used = heldout_windows(main, episodes, seed)
+    features = FEATURES.get(main.system or "", [f"x{i}" for i in range(x.shape[-1])])
+    ref = _Runner(main)
+    target_n = ref.x_norm.transform(x[:, CONTEXT + 1:])
+    hold_n = np.repeat(ref.x_norm.transform(x[:, CONTEXT:CONTEXT + 1]), HORIZON, axis=1)
+
+    models: dict[str, Any] = {}
+    for folder, loaded in [(main_dir, main)] + [(f, load_checkpoint(f)) for f in others]:
+        runner = ref if loaded is main else _Runner(loaded)
+        name = folder.name if folder.name not in ("best", "last") else f"{folder.parent.name}/{folder.name}"
+        pred_n = ref.x_norm.transform(runner.predict_raw(x, u, p))
+        entry: dict[str, Any] = dict(path=str(folder), kind=loaded.kind, **rmse_report(pred_n, target_n, features))
+        entry["latency_ms"] = measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats) if latency else {}
+        models[name] = entry
+    rmse = {name: m["rmse"] for name, m in models.items()}
+    hold = float(np.sqrt(((hold_n - target_n) ** 2).mean()))
+    rmse["hold"] = hold
+    return dict(model=str(main_dir), kind=main.kind, system=main.system, episodes=int(len(x)), seed=int(seed),
+                context=CONTEXT, horizon=HORIZON, features=features, measure=MEASURE, data=used, rmse=rmse,
+                models=models, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
+                wall_time_s=round(time.perf_counter() - t_start, 2))
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of :func:`run_identify_benchmark`'s result."""
+    solvers = [s for s in SOLVERS if any(s in m["latency_ms"] for m in result["models"].values())]
+    head = f"{'model':<34} {'kind':<10} {'RMSE':>9}"
+    for s in solvers:
+        head += f" {s + ' b1':>11} {s + ' b256':>12}"
+    lines = [f"identification on {result['episodes']} held-out {result['system']} instances (seed {result['seed']}); "
+             f"RMSE in min-max units over {', '.join(result['features'])}; latency ms, {result['threads']} thread(s)",
+             head]
+    for name, m in result["models"].items():
+        row = f"{name:<34} {m['kind']:<10} {m['rmse']:>9.5f}"
+        for s in solvers:
+            lat = m["latency_ms"].get(s, {})
+            for b, w in (("batch_1", 11), ("batch_256", 12)):
+                v = lat.get(b)
+                row += f" {'-' if v is None else f'{v:.2f}':>{w}}"
+        lines.append(row)
+    lines.append(f"{'hold (x[30] repeated)':<34} {'-':<10} {result['hold_rmse']:>9.5f}")
+    return "\n".join(lines)
+
+
+__all__ = ["ASSETS_MODELS", "BenchmarkError", "LATENCY_BATCHES", "MEASURE", "SOLVERS", "discover_baselines",
+           "format_table", "heldout_windows", "measure_latency", "resolve_checkpoint", "rmse_report",
+           "run_identify_benchmark"]

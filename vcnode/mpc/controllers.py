@@ -1,0 +1,347 @@
+"""The learned latent MPC controller (VCNODE + condensed QP), batched over instances.
+
+At every control step, for each instance:
+
+1. **identify**: ``Predictor.identify`` on the last 30 observed ``(x, u)`` pairs gives the
+   discrete latent system ``z' = A_d z + B_d u + o_d`` (raw torque); one batched call for
+   all instances. **Persistent-excitation gate:** a window in which nothing moves (the
+   pendulum held still, at the target or anywhere else) carries no information about the
+   dynamics, and a model identified from it lets the loop lock into a self-consistent wrong
+   fixed point. So when :func:`context_excitation` of an instance's window is below
+   ``min_excitation`` the instance keeps the model from its last informative window (the
+   first window is always used). Optional **offset-free correction** (``offset_steps``,
+   off by default): the model's mean latent one-step residual over the last observed
+   transitions is added to ``o_d`` (a constant-disturbance estimate, as in offset-free MPC);
+2. **lift**: ``z_0 = encode(x_now)``. Default (``cost_mode="gauss_newton"``): the model
+   rolls the warm plan (previous plan shifted) out from ``z_0``; along that latent
+   trajectory the task cost ``θ² + 0.1 θ̇²`` of the *decoded* state is linearised
+   (Gauss–Newton), giving per-step weights ``Q_k`` and targets ``z_t,k``
+   (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`) — a fixed quadratic in z cannot
+   follow θ² far from upright because the encoder is nonlinear (a fixed lift can even
+   make hanging down a local minimum). ``cost_mode="fixed"`` uses one lifted quadratic
+   (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
+   LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`), batched;
+   only the learned model is used;
+3. **solve**: the condensed QP (:mod:`vcnode.mpc.qp`) with torque bounds ±2 N·m,
+   warm-started from the instance's previous plan shifted by one step;
+4. apply the first control. A failed step (identification error, non-finite model, solver
+   status other than solved) applies the QP's safe action (previous plan shifted, else 0)
+   and is reported in ``info``; it never raises.
+
+Interface shared by all controllers (see :mod:`vcnode.mpc.closed_loop`):
+``act_batch(obs_history (E,N,dx), u_history (E,N,du), obs (E,dx)) -> (u (E,du), info)``
+and the single-instance ``act(obs_history (N,dx), u_history (N,du), obs (dx,)) -> (u (du,), info)``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vcnode.mpc.cost import LatentCost, decoded_target, gauss_newton_stage_costs, latent_box, lift_cost, riccati_terminal
+from vcnode.mpc.qp import LatentQP, QPSettings, condense
+
+
+class IdentifyingModel(Protocol):
+    """What the controller needs from :class:`vcnode.models.predictor.Predictor`."""
+
+    latent_dim: int
+
+    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray): ...
+
+    def encode(self, x: np.ndarray) -> np.ndarray: ...
+
+    def decode(self, z: np.ndarray) -> np.ndarray: ...
+
+    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class LatentMPCConfig:
+    """Settings of :class:`LatentMPCController`."""
+
+    #: MPC horizon in control steps (the paper: 24)
+    horizon: int = 24
+    #: history length used for identification (the model's context: 30)
+    history: int = 30
+    #: "gauss_newton": the task cost re-linearised every step along the model's predicted
+    #: trajectory (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`); "fixed": one lifted
+    #: quadratic (``cost_method``) for the whole episode
+    cost_mode: str = "gauss_newton"
+    #: re-linearise-and-solve rounds per step in "gauss_newton" mode (1: real-time iteration)
+    sqp_iterations: int = 1
+    #: fixed lifting, see :func:`vcnode.mpc.cost.lift_cost`: "jacobian" or "fit"
+    cost_method: str = "jacobian"
+    #: relative ridge added to the lifted Q
+    ridge: float = 1e-3
+    #: terminal cost: LQR cost-to-go over 2^doublings steps of the identified system (0: Qf = Q)
+    terminal_doublings: int = 2
+    #: persistent-excitation gate: when the context's excitation (see
+    #: :func:`context_excitation`) is below this, the instance keeps the model identified
+    #: from its last informative context (a still pendulum's window identifies nothing);
+    #: 0 disables the gate
+    min_excitation: float = 0.1
+    #: offset-free correction: the identified model's mean one-step residual in latent space
+    #: over the last this-many observed transitions is added to its offset o_d (0 disables;
+    #: off by default: on 32 randomised instances it lowered the success rates)
+    offset_steps: int = 0
+    #: ... applied only where the observed cos θ is at least this (near upright, where a
+    #: model error shows as a held offset; while swinging the residual is state-dependent
+    #: and its mean misleads); -1 applies it everywhere
+    offset_min_cos: float = 0.7
+    #: bound the latent states by the encoder's range over admissible states
+    state_bounds: bool = False
+    u_low: float = -2.0
+    u_high: float = 2.0
+    #: instances condensed together (memory: chunk · (H·nz)·(H·nu) floats)
+    chunk: int = 512
+    qp: QPSettings = field(default_factory=QPSettings)
+
+
+@dataclass
+class StepInfo:
+    """Per-step diagnostics of a batch of E instances.
+
+    ``identify_s``: wall time of the one batched identification call (s);
+    ``qp_s (E,)``: per-instance QP time (its share of batched condensing + OSQP), s;
+    ``solved``, ``used_safe_action (E,)`` bool; ``status`` list of E strings;
+    ``plan (E, H, nu)`` planned torques; ``z_pred (E, H, nz)`` predicted latents z_1..z_H;
+    ``reused_model (E,)`` instances whose context was not informative (kept model used)."""
+
+    identify_s: float
+    qp_s: np.ndarray
+    solved: np.ndarray
+    used_safe_action: np.ndarray
+    status: list[str]
+    plan: np.ndarray
+    z_pred: np.ndarray
+    reused_model: np.ndarray
+
+
+def context_excitation(obs_history: np.ndarray, u_history: np.ndarray) -> np.ndarray:
+    """How much a context window moves, per instance: ``sqrt(Σ_d var_t x_d) + sqrt(Σ_d var_t u_d)``
+    over the window (raw units), shape (E,). Zero for a constant window."""
+    x = np.asarray(obs_history, dtype=np.float64)
+    u = np.asarray(u_history, dtype=np.float64)
+    return np.sqrt(x.var(axis=1).sum(axis=-1)) + np.sqrt(u.var(axis=1).sum(axis=-1))
+
+
+class LatentMPCController:
+    """Receding-horizon MPC in the latent space of a loaded VCNODE ``Predictor``."""
+
+    name = "vcnode"
+    needs_history = True
+
+    def __init__(self, model: IdentifyingModel, config: LatentMPCConfig | None = None) -> None:
+        self.model = model
+        self.config = cfg = config or LatentMPCConfig()
+        if cfg.cost_mode not in ("gauss_newton", "fixed"):
+            raise ValueError(f"cost_mode must be 'gauss_newton' or 'fixed', got {cfg.cost_mode!r}")
+        self.cost: LatentCost = lift_cost(model, method=cfg.cost_method, ridge=cfg.ridge)
+        self.nz = self.cost.nz
+        self.nu = 1
+        self.qp = LatentQP(self.nz, self.nu, cfg.horizon, cfg.u_low, cfg.u_high, settings=cfg.qp)
+        self.z_bounds = latent_box(model) if cfg.state_bounds else (None, None)
+        #: zero of the Gauss–Newton residual, see :func:`vcnode.mpc.cost.decoded_target`
+        self.gn_target = decoded_target(model)
+        self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
+        self.models: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kept (A, B, o)
+
+    def reset(self, n: int | None = None) -> None:
+        """Forget previous plans and kept models (start of new episodes)."""
+        self.plans = None if n is None else np.full((n, self.config.horizon, self.nu), np.nan)
+        self.models = None
+
+    # ------------------------------------------------------------------ batched
+    def act_batch(
+        self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray
+    ) -> tuple[np.ndarray, StepInfo]:
+        """First controls ``(E, 1)`` for ``obs_history (E,N,3)``, ``u_history (E,N,1)`` (the
+        last N = 30 observed pairs, ``u_history[:, k]`` applied at ``obs_history[:, k]``) and
+        the current ``obs (E,3)``, all raw. Never raises for numerical failures."""
+        cfg = self.config
+        H, nz, nu = cfg.horizon, self.nz, self.nu
+        obs = np.asarray(obs, dtype=np.float64)
+        E = len(obs)
+        if self.plans is None or len(self.plans) != E:
+            self.plans = np.full((E, H, nu), np.nan)
+        plans = np.empty((E, H, nu))
+        z_pred = np.full((E, H, nz), np.nan)
+        qp_s = np.zeros(E)
+        solved = np.zeros(E, dtype=bool)
+        status = ["not_run"] * E
+
+        t0 = time.perf_counter()
+        try:
+            xh = np.asarray(obs_history, dtype=np.float64)
+            uh = np.asarray(u_history, dtype=np.float64)
+            if xh.ndim != 3 or uh.ndim != 3 or len(xh) != E or len(uh) != E:
+                raise ValueError(f"expected obs_history (E,N,dx), u_history (E,N,du) with E={E}; "
+                                 f"got {xh.shape}, {uh.shape}")
+            # instances with non-finite inputs never reach the model (its eigenvalue routine
+            # crashes the process on NaN): their model stays NaN and they take the safe action
+            ok = np.all(np.isfinite(xh), axis=(1, 2)) & np.all(np.isfinite(uh), axis=(1, 2)) & np.all(np.isfinite(obs), axis=1)
+            A = np.full((E, nz, nz), np.nan)
+            B = np.full((E, nz, nu), np.nan)
+            o = np.full((E, nz), np.nan)
+            z0 = np.full((E, nz), np.nan)
+            if ok.any():
+                ident = self.model.identify(xh[ok], uh[ok])
+                A[ok] = np.asarray(ident.A_d, dtype=np.float64)
+                B[ok] = np.asarray(ident.B_d, dtype=np.float64)
+                o[ok] = np.asarray(ident.o_d, dtype=np.float64)
+                z0[ok] = np.asarray(self.model.encode(obs[ok]), dtype=np.float64)
+            A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
+            near = obs[:, 0] >= cfg.offset_min_cos
+            o = o + near[:, None] * self._offset_correction(xh, uh, obs, A, B, o)
+            error = None
+        except Exception as exc:  # noqa: BLE001 - the control loop must keep running
+            error = f"identify_error: {type(exc).__name__}: {exc}"
+        identify_s = time.perf_counter() - t0
+
+        if error is not None:
+            reused = np.zeros(E, dtype=bool)
+            for i in range(E):
+                plans[i] = self.qp.safe_plan(_no_plan(self._previous(i), H, nu))
+                status[i] = error
+        else:
+            zl, zh = self.z_bounds
+            for lo in range(0, E, cfg.chunk):
+                sl = slice(lo, min(E, lo + cfg.chunk))
+                tc = time.perf_counter()
+                finite = (
+                    np.all(np.isfinite(A[sl]), axis=(1, 2))
+                    & np.all(np.isfinite(B[sl]), axis=(1, 2))
+                    & np.all(np.isfinite(o[sl]), axis=1)
+                    & np.all(np.isfinite(z0[sl]), axis=1)
+                )
+                Ac = np.where(finite[:, None, None], A[sl], 0.0)
+                Bc = np.where(finite[:, None, None], B[sl], 0.0)
+                oc = np.where(finite[:, None], o[sl], 0.0)
+                zc = np.where(finite[:, None], z0[sl], 0.0)
+                prev = [self._previous(i) for i in range(sl.start, sl.stop)]
+                warm = np.stack([self.qp.safe_plan(_no_plan(p_, H, nu)) for p_ in prev])
+                iterations = cfg.sqp_iterations if cfg.cost_mode == "gauss_newton" else 1
+                for it in range(iterations):
+                    if cfg.cost_mode == "gauss_newton":
+                        # re-linearise the task cost along the model's rollout of the warm plan
+                        Qk, z_t = gauss_newton_stage_costs(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
+                                                           target=self.gn_target)
+                        Qf = riccati_terminal(Ac, Bc, Qk[:, -1], self.cost.R, cfg.terminal_doublings)
+                    else:
+                        Qk, z_t = self.cost.Q, self.cost.z_ref
+                        Qf = riccati_terminal(Ac, Bc, self.cost.Q, self.cost.R, cfg.terminal_doublings)
+                    cq = condense(Ac, Bc, oc, zc, z_t, Qk, self.cost.R, Qf, H, with_gamma=cfg.state_bounds)
+                    share = (time.perf_counter() - tc) / (sl.stop - sl.start)
+                    tc = time.perf_counter()
+                    for j, i in enumerate(range(sl.start, sl.stop)):
+                        if not finite[j]:
+                            plans[i] = self.qp.safe_plan(_no_plan(prev[j], H, nu))
+                            status[i] = "invalid_input: non-finite identified model or latent state"
+                            qp_s[i] += share
+                            continue
+                        sol = self.qp.solve_condensed(
+                            cq.P[j], cq.q[j], None if cq.gamma is None else cq.gamma[j], cq.free[j], zl, zh,
+                            warm_plan=warm[j], previous_plan=_no_plan(prev[j], H, nu),
+                        )
+                        plans[i], solved[i], status[i] = sol.u, sol.solved, sol.status
+                        qp_s[i] += share + sol.solve_time_s
+                    warm = plans[sl].copy()
+                    tc = time.perf_counter()
+            # predicted latents of the plans under each instance's model (batched rollout)
+            z_pred = _rollout(A, B, o, z0, plans)
+        # failed instances hold their safe plan (the previous one shifted), so repeated
+        # failures keep shifting it
+        self.plans = plans
+        u = plans[:, 0, :].copy()
+        info = StepInfo(
+            identify_s=identify_s, qp_s=qp_s, solved=solved, used_safe_action=~solved,
+            status=status, plan=plans, z_pred=z_pred, reused_model=reused,
+        )
+        return u, info
+
+    def _offset_correction(self, xh, uh, obs, A, B, o) -> np.ndarray:
+        """Mean latent one-step residual ``z_{j+1} - (A z_j + B u_j + o)`` of the model over
+        the last ``offset_steps`` observed transitions (the last one ends at ``obs``), (E,nz);
+        zero where unavailable. Offset-free MPC: a model whose equilibria are slightly off
+        would otherwise hold the pendulum at an offset (it believes it is at its optimum)."""
+        k = min(self.config.offset_steps, xh.shape[1])
+        E, nz = o.shape
+        if k <= 0:
+            return np.zeros((E, nz))
+        x_seq = np.concatenate([xh[:, -k:], obs[:, None]], axis=1)  # (E, k+1, dx)
+        ok = np.all(np.isfinite(x_seq), axis=(1, 2)) & np.all(np.isfinite(A), axis=(1, 2))
+        d = np.zeros((E, nz))
+        if not ok.any():
+            return d
+        z = np.asarray(self.model.encode(x_seq[ok]), dtype=np.float64)  # (e, k+1, nz)
+        u = uh[ok, -k:]
+        pred = np.einsum("eij,ekj->eki", A[ok], z[:, :-1]) + np.einsum("eij,ekj->eki", B[ok], u) + o[ok, None]
+        d[ok] = (z[:, 1:] - pred).mean(axis=1)
+        return d
+
+    def _gate(self, obs_history, u_history, A, B, o):
+        """Apply the persistent-excitation gate; returns the models to use and which
+        instances reused their kept model (E,)."""
+        E = len(A)
+        finite = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(B), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
+        if self.models is None or len(self.models[0]) != E:
+            self.models = (A.copy(), B.copy(), o.copy())
+            return A, B, o, np.zeros(E, dtype=bool)
+        if self.config.min_excitation > 0:
+            reuse = context_excitation(obs_history, u_history) < self.config.min_excitation
+        else:
+            reuse = np.zeros(E, dtype=bool)
+        reuse &= np.all(np.isfinite(self.models[0]), axis=(1, 2))
+        keep = ~reuse & finite
+        kA, kB, ko = self.models
+        kA[keep], kB[keep], ko[keep] = A[keep], B[keep], o[keep]
+        A = np.where(reuse[:, None, None], kA, A)
+        B = np.where(reuse[:, None, None], kB, B)
+        o = np.where(reuse[:, None], ko, o)
+        return A, B, o, reuse
+
+    def _previous(self, i: int) -> np.ndarray | None:
+        p = self.plans[i] if self.plans is not None and i < len(self.plans) else None
+        return None if p is None or not np.all(np.isfinite(p)) else p
+
+    # ------------------------------------------------------------------ single
+    def act(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, dict]:
+        """Single instance: ``obs_history (N,3)``, ``u_history (N,1)``, ``obs (3,)`` ->
+        ``(u (1,), info)`` with info keys ``identify_s, qp_s, solved, used_safe_action,
+        status, plan (H,1)``."""
+        if self.plans is not None and len(self.plans) != 1:
+            self.plans = None
+        u, info = self.act_batch(np.asarray(obs_history)[None], np.asarray(u_history)[None], np.asarray(obs)[None])
+        return u[0], {
+            "identify_s": info.identify_s,
+            "qp_s": float(info.qp_s[0]),
+            "solved": bool(info.solved[0]),
+            "used_safe_action": bool(info.used_safe_action[0]),
+            "status": info.status[0],
+            "plan": info.plan[0],
+            "reused_model": bool(info.reused_model[0]),
+        }
+
+
+def _rollout(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """Latents z_1..z_H (E,H,nz) of ``z' = A z + B u + o`` from ``z0 (E,nz)`` under ``U (E,H,nu)``."""
+    E, H, _ = U.shape
+    out = np.empty((E, H, z0.shape[1]))
+    z = z0
+    for k in range(H):
+        z = (A @ z[:, :, None])[:, :, 0] + (B @ U[:, k, :, None])[:, :, 0] + o
+        out[:, k] = z
+    return out
+
+
+def _no_plan(prev: np.ndarray | None, H: int, nu: int) -> np.ndarray:
+    """``previous_plan`` argument for :meth:`LatentQP.solve_condensed`: the instance's own
+    previous plan, or zeros (so the shared workspace's ``last_plan`` is never used)."""
+    return np.zeros((H, nu)) if prev is None else prev
+
+
+__all__ = ["LatentMPCConfig", "LatentMPCController", "StepInfo", "context_excitation"]

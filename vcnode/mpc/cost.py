@@ -1,0 +1,235 @@
+"""Lifting the pendulum task cost into the model's latent space, and the terminal cost.
+
+Task cost (Pendulum-v1): ``θ² + 0.1 θ̇² + 0.001 u²`` with θ wrapped, θ = 0 upright.
+
+**Observation-space quadratic.** The model sees ``x = (cos θ, sin θ, θ̇)``. With the target
+``x* = (1, 0, 0)`` (upright, at rest) and ``W = diag(w_c, 1, 0.1)``
+
+    (x - x*)ᵀ W (x - x*) = w_c (1 - cos θ)² + sin² θ + 0.1 θ̇²
+
+equals ``θ² + 0.1 θ̇²`` to second order at upright (``sin² θ = θ² + O(θ⁴)``, ``(1 - cos θ)² =
+O(θ⁴)``) and, with ``w_c = π²/4``, exactly at hanging down (``sin π = 0``, ``1 - cos π = 2``,
+cost ``π²``); in between it stays within a factor 1.45 of θ² and is monotone in |θ|.
+
+**Fixed lifting** (:func:`lift_cost`, ``method="jacobian"``). The lifted target is ``z_ref = encode(x*)``.
+With ``J = ∂decode/∂z`` at ``z_ref`` (raw units), ``decode(z) ≈ decode(z_ref) + J (z - z_ref)``,
+so ``Q = Jᵀ W J``: the latent cost is the observation cost of the linearised decoder.
+``J`` has rank ≤ dx = 3, so ``Q`` is positive semi-definite; ``ridge · tr(Q)/nz · I`` is added
+so that it is definite (keeps the latent plan from wandering in directions the decoder
+ignores and makes the Riccati terminal cost well posed).
+
+``method="fit"``: ``Q`` is the least-squares fit of ``(z - z_ref)ᵀ Q (z - z_ref)`` to the true
+``θ² + 0.1 θ̇²`` over encoded states on a grid (θ ∈ [-π, π), θ̇ ∈ [-8, 8]), projected onto the
+positive semi-definite cone (eigenvalues clipped at 0), plus the same ridge. It follows the
+cost globally as well as a quadratic in z can; the Jacobian lift is exact only near upright.
+
+``R = 0.001`` on the raw torque (the model's B acts on raw torque). A quadratic in z cannot
+wrap angles, so neither lift is exact far from upright: this is a limit of the latent space.
+
+**Re-linearised lifting** (:func:`gauss_newton_stage_costs`, the controller's default).
+A fixed quadratic in z follows θ² only near upright: the encoder is nonlinear, and with a
+trained model the Jacobian lift was measured non-monotone in |θ| (cheaper hanging down
+than at θ = 2), which leaves MPC no reason to swing up. Instead, every step, along the
+latent trajectory the model predicts for the warm plan, the residual
+``r = (wrap(θ - θ*), √0.1 (θ̇ - θ̇*))`` of the *decoded* state is linearised
+(Gauss–Newton: ``Q_k = J_kᵀ J_k``, targets ``z_t,k``), so the latent cost equals the task
+cost at the linearisation points and the QP stays convex. ``(θ*, θ̇*)`` is the decoded
+target :func:`decoded_target`, so ``z* = encode(upright)`` costs exactly zero.
+
+**Terminal cost** (documented extension; only the identified model is used): ``Qf`` is the
+cost-to-go of the identified linear latent system under LQR over ``2^doublings`` further
+steps past the horizon, from the structure-preserving doubling algorithm on
+``(A_d, B_d, Q, R)`` (batched, a few 16×16 solves per doubling). With ``doublings = 0``
+``Qf = Q``. Non-finite or huge results (an unstable uncontrollable mode of the model) fall
+back to ``Qf = Q`` for that instance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+#: target observation (upright, at rest) and its observation-space weights
+X_TARGET = np.array([1.0, 0.0, 0.0])
+W_OBS = np.diag([np.pi**2 / 4, 1.0, 0.1])
+R_TORQUE = 0.001
+
+
+class LatentModel(Protocol):
+    """What the lifting needs from :class:`vcnode.models.predictor.Predictor`."""
+
+    def encode(self, x: np.ndarray) -> np.ndarray: ...
+
+    def decode(self, z: np.ndarray) -> np.ndarray: ...
+
+    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class LatentCost:
+    """Latent quadratic cost: ``z_ref (nz,)``, ``Q (nz,nz)``, ``R (nu,nu)`` (raw torque)."""
+
+    z_ref: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    method: str
+
+    @property
+    def nz(self) -> int:
+        return int(self.z_ref.shape[0])
+
+
+def _psd(M: np.ndarray) -> np.ndarray:
+    M = 0.5 * (M + M.T)
+    w, V = np.linalg.eigh(M)
+    return (V * np.clip(w, 0.0, None)) @ V.T
+
+
+def _ridge(Q: np.ndarray, ridge: float) -> np.ndarray:
+    nz = len(Q)
+    return Q + ridge * max(np.trace(Q), 1e-12) / nz * np.eye(nz)
+
+
+def lift_cost(
+    model: LatentModel,
+    method: str = "jacobian",
+    ridge: float = 1e-3,
+    w_obs: np.ndarray = W_OBS,
+    r: float = R_TORQUE,
+    grid: int = 41,
+) -> LatentCost:
+    """Lift the task cost into latent space (see the module docstring).
+
+    ``method``: ``"jacobian"`` (Q = Jᵀ W J at z_ref) or ``"fit"`` (least squares over a
+    ``grid × grid`` state grid). Returns float64 arrays."""
+    z_ref = np.asarray(model.encode(X_TARGET[None]), dtype=np.float64)[0]
+    nz = z_ref.shape[0]
+    if method == "jacobian":
+        J = np.asarray(model.decoder_jacobian(z_ref[None].astype(np.float32)), dtype=np.float64)[0]
+        Q = J.T @ np.asarray(w_obs, dtype=np.float64) @ J
+    elif method == "fit":
+        th, thd = np.meshgrid(np.linspace(-np.pi, np.pi, grid, endpoint=False), np.linspace(-8, 8, grid))
+        th, thd = th.ravel(), thd.ravel()
+        x = np.stack([np.cos(th), np.sin(th), thd], axis=1)
+        dz = np.asarray(model.encode(x), dtype=np.float64) - z_ref
+        target = th**2 + 0.1 * thd**2
+        iu = np.triu_indices(nz)
+        feats = dz[:, iu[0]] * dz[:, iu[1]] * np.where(iu[0] == iu[1], 1.0, 2.0)
+        coef, *_ = np.linalg.lstsq(feats, target, rcond=None)
+        Q = np.zeros((nz, nz))
+        Q[iu] = coef
+        Q = Q + np.triu(Q, 1).T
+        Q = _psd(Q)
+    else:
+        raise ValueError(f"unknown cost lifting {method!r}; choose 'jacobian' or 'fit'")
+    Q = _ridge(0.5 * (Q + Q.T), ridge)
+    return LatentCost(z_ref=z_ref, Q=Q, R=np.array([[float(r)]]), method=method)
+
+
+def riccati_terminal(
+    A_d: np.ndarray,
+    B_d: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    doublings: int = 5,
+    max_ratio: float = 1e6,
+) -> np.ndarray:
+    """Terminal weights ``Qf (E, nz, nz)``: LQR cost-to-go of ``(A_d (E,nz,nz), B_d (E,nz,nu))``
+    over ``2^doublings`` steps with stage cost ``zᵀQz + uᵀRu`` (structure-preserving doubling:
+    ``A ← A (I + G H)⁻¹ A``, ``G ← G + A (I + G H)⁻¹ G Aᵀ``, ``H ← H + Aᵀ H (I + G H)⁻¹ A``
+    from ``A = A_d``, ``G = B R⁻¹ Bᵀ``, ``H = Q``). Instances whose result is non-finite or
+    exceeds ``max_ratio · ‖Q‖`` get ``Qf = Q``."""
+    A = np.asarray(A_d, dtype=np.float64)
+    B = np.asarray(B_d, dtype=np.float64)
+    E, nz, _ = B.shape
+    Qb = np.broadcast_to(np.asarray(Q, dtype=np.float64), (E, nz, nz))
+    if doublings <= 0:
+        return Qb.copy()
+    Rinv = np.linalg.inv(np.asarray(R, dtype=np.float64))
+    G = B @ Rinv @ B.transpose(0, 2, 1)
+    Hm = Qb.copy()
+    I = np.eye(nz)
+    with np.errstate(all="ignore"):
+        for _ in range(doublings):
+            W = np.linalg.solve(I + G @ Hm, np.concatenate([A, G], axis=2))  # (I+GH)⁻¹ [A, G]
+            WA, WG = W[:, :, :nz], W[:, :, nz:]
+            At = A.transpose(0, 2, 1)
+            A, G, Hm = A @ WA, G + A @ WG @ At, Hm + At @ Hm @ WA
+            Hm = 0.5 * (Hm + Hm.transpose(0, 2, 1))
+    norm_q = np.linalg.norm(Qb, axis=(1, 2))
+    bad = ~np.all(np.isfinite(Hm), axis=(1, 2))
+    bad |= np.linalg.norm(np.nan_to_num(Hm), axis=(1, 2)) > max_ratio * norm_q
+    Hm[bad] = Qb[bad]
+    return Hm
+
+
+def decoded_target(model: LatentModel) -> np.ndarray:
+    """``(θ*, θ̇*)`` of ``decode(encode(upright at rest))``: the autoencoder's reading of the
+    target, used as the zero of the Gauss–Newton residual so that the lifted target
+    ``z* = encode(x*)`` has exactly zero cost (a round-trip bias, e.g. θ̇ read as -0.3 rad/s
+    at rest, would otherwise move the optimum away from upright)."""
+    z_star = np.asarray(model.encode(X_TARGET[None]), dtype=np.float32)
+    x = np.asarray(model.decode(z_star), dtype=np.float64)[0]
+    return np.array([np.arctan2(x[1], x[0]), x[2]])
+
+
+def gauss_newton_stage_costs(
+    model: LatentModel,
+    z_bar: np.ndarray,
+    ridge: float = 1e-3,
+    speed_weight: float = 0.1,
+    target: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The task cost re-linearised along a predicted latent trajectory (Gauss–Newton).
+
+    ``θ² + 0.1 θ̇² = ‖r(x)‖²`` with the residual ``r = (wrap(θ - θ*), √0.1 (θ̇ - θ̇*))``,
+    ``θ = atan2(sin, cos)`` and ``θ̇`` of the decoded observation and ``(θ*, θ̇*)`` =
+    ``target`` (default :func:`decoded_target`; pass ``(0, 0)`` for the raw task cost).
+    Around each ``z̄`` (``z_bar (E,K,nz)``):
+    ``r(decode(z)) ≈ r̄ + J (z - z̄)`` with ``J = ∂r/∂x · ∂decode/∂z`` (2 × nz), so the stage
+    cost is ``(z - z_t)ᵀ Q (z - z_t) + const`` with ``Q = JᵀJ`` (+ ridge) and the target
+    ``z_t = z̄ - Jᵀ (J Jᵀ)⁻¹ r̄`` (the nearest latent where the linearised residual vanishes).
+    At ``θ̄ = ±π`` the wrapped angle picks one way round, which starts a swing.
+    Returns ``Q (E,K,nz,nz)``, ``z_t (E,K,nz)``, float64."""
+    zb = np.asarray(z_bar, dtype=np.float64)
+    E, K, nz = zb.shape
+    flat = zb.reshape(-1, nz).astype(np.float32)
+    x = np.asarray(model.decode(flat), dtype=np.float64)  # (M, 3)
+    Jd = np.asarray(model.decoder_jacobian(flat), dtype=np.float64)  # (M, 3, nz)
+    c, sn, w = x[:, 0], x[:, 1], x[:, 2]
+    rho = np.maximum(c**2 + sn**2, 1e-6)
+    sw = np.sqrt(speed_weight)
+    t0 = decoded_target(model) if target is None else np.asarray(target, dtype=np.float64)
+    dth = np.arctan2(sn, c) - t0[0]
+    r = np.stack([(dth + np.pi) % (2 * np.pi) - np.pi, sw * (w - t0[1])], axis=1)  # (M, 2)
+    dr = np.zeros((len(x), 2, 3))
+    dr[:, 0, 0], dr[:, 0, 1], dr[:, 1, 2] = -sn / rho, c / rho, sw
+    J = dr @ Jd  # (M, 2, nz)
+    Q = J.transpose(0, 2, 1) @ J
+    tr = np.trace(Q, axis1=1, axis2=2)
+    Q = Q + (ridge * np.maximum(tr, 1e-12) / nz)[:, None, None] * np.eye(nz)
+    JJt = J @ J.transpose(0, 2, 1) + 1e-9 * np.eye(2)
+    zt = flat.astype(np.float64) - (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, r[:, :, None]))[:, :, 0]
+    return Q.reshape(E, K, nz, nz), zt.reshape(E, K, nz)
+
+
+def latent_box(
+    model: LatentModel, max_speed: float = 8.0, margin: float = 0.1, grid: int = 73
+) -> tuple[np.ndarray, np.ndarray]:
+    """State bounds lifted through the encoder: the per-coordinate range of ``encode`` over
+    admissible states (θ ∈ [-π, π), |θ̇| ≤ max_speed on a grid), widened by ``margin`` of
+    the range on each side. Returns ``z_low, z_high (nz,)``."""
+    th, thd = np.meshgrid(np.linspace(-np.pi, np.pi, grid, endpoint=False), np.linspace(-max_speed, max_speed, grid))
+    x = np.stack([np.cos(th.ravel()), np.sin(th.ravel()), thd.ravel()], axis=1)
+    z = np.asarray(model.encode(x), dtype=np.float64)
+    lo, hi = z.min(axis=0), z.max(axis=0)
+    pad = margin * (hi - lo)
+    return lo - pad, hi + pad
+
+
+__all__ = [
+    "LatentCost", "LatentModel", "R_TORQUE", "W_OBS", "X_TARGET",
+    "decoded_target", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
+]

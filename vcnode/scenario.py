@@ -1,0 +1,519 @@
+"""The explorer's two scenarios as plain library calls: identify-and-predict, and MPC swing-up.
+
+Used by the server (``app/``), ``vcnode-app record`` and notebooks alike; nothing here knows
+about FastAPI or viser. Units: angles in rad, angular speed in rad/s, torque in N·m, time
+in s; g in m/s², m in kg, l in m. Observations are ``(cos θ, sin θ, θ̇)``.
+
+Identify (:func:`run_identify`), all draws seeded by ``seed`` only, so moving g, m or l
+changes the physics and nothing else:
+
+1. **Excite.** Start at ``θ ~ U(-π, π), θ̇ ~ U(-1, 1)`` (Pendulum-v1's reset) and drive the
+   simulator for 30 steps with Perlin-noise torques (:func:`vcnode.data.excitation.perlin_actions`).
+   The 30 observed ``(x_t, u_t)`` pairs are the inference window; ``x_30`` is the current state.
+2. **Identify.** The model reads the window and returns the posterior of the dynamics
+   embedding d and, for its mean, the discrete latent system ``z' = A_d z + B_d u + o_d``.
+3. **Predict.** A fresh Perlin control sequence ``u_30..u_59`` is applied from ``x_30``: the
+   model predicts the 30 next states for the mean d and for ``samples`` posterior draws of d
+   (the band); the simulator plays the same controls for the truth.
+4. **Eigenvalues.** Of ``A_d`` for the mean d, and of each posterior draw (the same draws as
+   the predicted samples: one seeded generator).
+5. **Frequency.** See :func:`dominant_frequency`; beside it the true small-angle frequency
+   of the rod about its hanging equilibrium, ``ω₀ = sqrt(3 g / (2 l))`` (from
+   ``θ̈ = 3g/(2l) sin θ`` linearised at ``θ = π``).
+
+MPC (:func:`run_mpc`): see its docstring.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from vcnode.data.excitation import perlin_actions
+from vcnode.data.randomize import TRUNCATE
+from vcnode.models.base import sample_embedding
+from vcnode.models.latent import eigenvalues as latent_eigenvalues
+from vcnode.models.latent import zoh_discretise
+from vcnode.models.predictor import Predictor
+from vcnode.systems.pendulum import MAX_TORQUE, Pendulum, angle_normalize, theta_from_obs
+
+#: observed (x, u) pairs the model identifies from
+WINDOW = 30
+#: predicted steps after the current state
+HORIZON = 30
+#: nominal (g, m, l) of the pendulum family: m/s², kg, m
+NOMINAL = {"g": 10.0, "m": 1.0, "l": 1.0}
+#: training range of every parameter, as multiples of its nominal value
+TRAINING_RANGE = TRUNCATE
+#: solvers the model's ``predict`` accepts
+SOLVERS = ("exact", "rk4", "euler", "dopri5")
+#: eigenvalues with |Im λ| below this count as real (no oscillation)
+OSCILLATION_TOL = 1e-4
+
+
+class PendulumSim(Protocol):
+    """What the scenarios need of a single-instance simulator
+    (:class:`vcnode.systems.mujoco_pendulum.MujocoPendulumSim` fits)."""
+
+    def set_params(self, g: float, m: float, l: float) -> None: ...  # noqa: E741
+
+    def reset(self, state: np.ndarray) -> np.ndarray: ...
+
+    def step(self, torque: float) -> np.ndarray: ...
+
+
+def in_training_range(g: float, m: float, l: float) -> dict[str, bool]:  # noqa: E741
+    """Per parameter: is it inside the training range ``[0.4, 1.6] ×`` nominal?"""
+    lo, hi = TRAINING_RANGE
+    return {name: bool(lo * NOMINAL[name] - 1e-9 <= value <= hi * NOMINAL[name] + 1e-9)
+            for name, value in (("g", g), ("m", m), ("l", l))}
+
+
+def true_frequency(g: float, l: float) -> float:  # noqa: E741
+    """Small-angle frequency ``sqrt(3 g / (2 l))`` (rad/s) of the rod about θ = π."""
+    return float(np.sqrt(3.0 * g / (2.0 * l)))
+
+
+@dataclass
+class IdentifyResult:
+    """One identify-and-predict run (:func:`run_identify`). K = ``samples``, nz = latent size.
+
+    Arrays are float64 (complex128 for eigenvalues); time step ``dt`` seconds.
+    """
+
+    g: float
+    """gravity, m/s²"""
+    m: float
+    """mass, kg"""
+    l: float  # noqa: E741
+    """length, m"""
+    seed: int
+    solver: str
+    samples: int
+    dt: float
+    start_state: np.ndarray
+    """(2,) (θ, θ̇) where the excitation starts"""
+    window_obs: np.ndarray
+    """(30, 3) observed (cos θ, sin θ, θ̇) of the inference window"""
+    window_state: np.ndarray
+    """(30, 2) (θ, θ̇) of the window (θ unwrapped, continuous)"""
+    window_u: np.ndarray
+    """(30, 1) Perlin torques applied in the window, N·m"""
+    x0: np.ndarray
+    """(3,) the current observation after the window, where the prediction starts"""
+    state0: np.ndarray
+    """(2,) its (θ, θ̇)"""
+    u_future: np.ndarray
+    """(30, 1) the fresh Perlin torques applied from x0, N·m"""
+    pred_mean: np.ndarray
+    """(30, 3) predicted observations for the posterior-mean embedding"""
+    pred_samples: np.ndarray
+    """(K, 30, 3) predicted observations for K posterior draws of the embedding"""
+    truth_obs: np.ndarray
+    """(30, 3) simulated observations under u_future"""
+    truth_state: np.ndarray
+    """(30, 2) simulated (θ, θ̇) under u_future (θ continuous with the window)"""
+    eigenvalues: np.ndarray
+    """(nz,) complex: eigenvalues of A_d for the mean embedding, |λ| descending"""
+    eigenvalue_samples: np.ndarray
+    """(K, nz) complex: eigenvalues of A_d for each posterior draw"""
+    mode_amplitude: np.ndarray
+    """(nz,) how much each eigen-mode moves the rod in the window (see dominant_frequency)"""
+    identified_frequency: float | None
+    """|angle(λ*)|/dt (rad/s) of the dominant oscillatory mode, None if every λ is real"""
+    dominant_eigenvalue: complex | None
+    """λ* (the member of the pair with Im λ ≥ 0), None if every λ is real"""
+    true_frequency: float
+    """sqrt(3 g / (2 l)), rad/s"""
+    rmse_theta: float
+    """RMS wrapped angle error of the mean prediction over the 30 steps, rad"""
+    in_distribution: dict[str, bool]
+    """per parameter: inside the training range [0.4, 1.6] × nominal"""
+    timings: dict[str, float] = field(default_factory=dict)
+    """wall-clock ms per stage: simulate, identify, predict, eigenvalues, total"""
+
+    @property
+    def pred_theta(self) -> np.ndarray:
+        """(30,) predicted θ (mean embedding), continuous with the window's last θ, rad."""
+        return _continue_angle(theta_from_obs(self.pred_mean), self.state0[0])
+
+    @property
+    def pred_theta_samples(self) -> np.ndarray:
+        """(K, 30) predicted θ per posterior draw, continuous with the window, rad."""
+        return np.stack([_continue_angle(theta_from_obs(s), self.state0[0]) for s in self.pred_samples]) \
+            if len(self.pred_samples) else np.zeros((0, HORIZON))
+
+    @property
+    def identified_hz(self) -> float | None:
+        """identified_frequency in Hz"""
+        return None if self.identified_frequency is None else self.identified_frequency / (2 * np.pi)
+
+
+def _continue_angle(theta: np.ndarray, theta_prev: float) -> np.ndarray:
+    """Unwrap a wrapped angle series (T,) so it starts within π of ``theta_prev``."""
+    first = theta_prev + angle_normalize(np.asarray(theta[:1]) - theta_prev)
+    return np.unwrap(np.concatenate([first, theta[1:]]))
+
+
+def _seeded_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """Independent generators for the start state, the window torques and the future torques."""
+    start, window, future = np.random.SeedSequence(int(seed)).spawn(3)
+    return np.random.default_rng(start), np.random.default_rng(window), np.random.default_rng(future)
+
+
+def excitation(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The seeded experiment: start state (2,), window torques (30, 1), future torques (30, 1).
+
+    Depends on ``seed`` only (not on g, m, l).
+    """
+    rng_start, rng_window, rng_future = _seeded_streams(seed)
+    start = Pendulum().initial_state(rng_start, 1, "gym")[0]
+    low, high = np.array([-MAX_TORQUE]), np.array([MAX_TORQUE])
+    u_window = perlin_actions(rng_window, 1, WINDOW, low, high)[0]
+    u_future = perlin_actions(rng_future, 1, HORIZON, low, high)[0]
+    return start, u_window, u_future
+
+
+def simulate(sim: PendulumSim, state: np.ndarray, torques: np.ndarray) -> np.ndarray:
+    """States after each torque, (T, 2), starting the simulator at ``state`` (2,)."""
+    sim.reset(np.asarray(state, dtype=np.float64))
+    return np.array([sim.step(float(u)) for u in np.asarray(torques).reshape(-1)], dtype=np.float64)
+
+
+def observe(states: np.ndarray) -> np.ndarray:
+    """(…, 2) (θ, θ̇) -> (…, 3) (cos θ, sin θ, θ̇)."""
+    return np.stack([np.cos(states[..., 0]), np.sin(states[..., 0]), states[..., 1]], axis=-1)
+
+
+def posterior_eigenvalues(
+    predictor: Predictor, d_mean: np.ndarray, d_std: np.ndarray, samples: int, seed: int
+) -> np.ndarray:
+    """Eigenvalues of A_d for ``samples`` posterior draws of the embedding, (K, nz) complex.
+
+    Draws with :func:`vcnode.models.base.sample_embedding` and a generator seeded like
+    :meth:`Predictor.predict`, so draw k here is draw k of the predicted samples.
+    ``d_mean, d_std (E,)``. Models without a ``system(d)`` head give an empty (0, nz) array.
+    """
+    model = predictor.model
+    if samples <= 0 or not hasattr(model, "system"):
+        return np.zeros((0, predictor.latent_dim), dtype=np.complex128)
+    mean = torch.as_tensor(np.asarray(d_mean, dtype=np.float32)[None])
+    logvar = torch.as_tensor(2.0 * np.log(np.maximum(np.asarray(d_std, dtype=np.float64), 1e-30)), dtype=torch.float32)[None]
+    generator = torch.Generator().manual_seed(int(seed))
+    with torch.no_grad():
+        d = sample_embedding(mean, logvar, samples, generator)  # (K, 1, E)
+        disc = zoh_discretise(model.system(d).flatten_samples())
+        lam = latent_eigenvalues(disc.A_d)
+    return lam.numpy().astype(np.complex128)
+
+
+def dominant_frequency(
+    predictor: Predictor, A_d: np.ndarray, window_obs: np.ndarray, dt: float
+) -> tuple[float | None, complex | None, np.ndarray]:
+    """The identified frequency: the oscillatory eigen-mode that moves the rod most.
+
+    Definition. Let ``A_d = V diag(λ) V⁻¹`` and ``z_t = enc(x_t)`` the encoded window
+    (t = 0..29, the states the model saw). Mode i's coordinate is ``c_{i,t} = (V⁻¹ (z_t - z̄))_i``
+    with ``z̄`` the window mean; its effect on the rod's position is the decoder's
+    sensitivity along its eigenvector, ``‖J_pos v_i‖`` with ``J_pos`` the (cos θ, sin θ) rows of
+    ``∂x/∂z`` at ``z̄``. Its amplitude is ``a_i = rms_t |c_{i,t}| · ‖J_pos v_i‖`` (the RMS
+    displacement of (cos θ, sin θ) the mode alone would produce). Among the oscillatory
+    eigenvalues (``|Im λ| > 1e-4``; they come in conjugate pairs with equal ``a_i``), the one
+    with the largest ``a_i`` is ``λ*``, and the identified frequency is the angle it turns
+    per step, ``ω = |arg λ*| / dt`` in rad/s (at most the Nyquist limit π/dt). Real
+    eigenvalues (decay/growth without rotation) carry no frequency; if every eigenvalue is
+    real the frequency is ``None``.
+
+    Returns ``(ω or None, λ* or None, a (nz,))``.
+    """
+    A = np.asarray(A_d, dtype=np.float64)
+    lam, V = np.linalg.eig(A)
+    z = predictor.encode(np.asarray(window_obs, dtype=np.float64)).astype(np.float64)  # (T, nz)
+    z_bar = z.mean(axis=0)
+    try:
+        coords = np.linalg.solve(V, (z - z_bar).T)  # (nz, T) complex
+    except np.linalg.LinAlgError:
+        coords = np.linalg.lstsq(V, (z - z_bar).T, rcond=None)[0]
+    jac = predictor.decoder_jacobian(z_bar.astype(np.float32)).astype(np.float64)[:2]  # (2, nz)
+    gain = np.linalg.norm(jac @ V, axis=0)  # (nz,)
+    amplitude = np.sqrt(np.mean(np.abs(coords) ** 2, axis=1)) * gain
+    oscillatory = np.abs(lam.imag) > OSCILLATION_TOL
+    # Report the amplitudes in the order of the model's eigenvalues (|λ| descending).
+    order = np.argsort(-np.abs(lam), kind="stable")
+    if not np.any(oscillatory):
+        return None, None, amplitude[order]
+    best = int(np.argmax(np.where(oscillatory, amplitude, -np.inf)))
+    lam_star = complex(lam[best].real, abs(lam[best].imag))
+    return float(abs(np.angle(lam_star)) / dt), lam_star, amplitude[order]
+
+
+def run_identify(
+    predictor: Predictor,
+    sim: PendulumSim,
+    g: float,
+    m: float,
+    l: float,  # noqa: E741
+    seed: int = 0,
+    solver: str = "exact",
+    samples: int = 16,
+) -> IdentifyResult:
+    """Excite, identify, predict and compare (see the module docstring).
+
+    ``predictor``: the loaded model; ``sim``: a single-instance pendulum simulator (its
+    parameters and state are overwritten); g (m/s²), m (kg), l (m); ``seed`` fixes the
+    start state and both Perlin control sequences; ``solver`` one of :data:`SOLVERS`;
+    ``samples`` K ≥ 0 posterior draws for the band and the eigenvalue cloud.
+    Raises ``ValueError`` for an unknown solver, K < 0 or parameters the simulator rejects.
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    if samples < 0:
+        raise ValueError(f"samples must be >= 0, got {samples}")
+    t_start = time.perf_counter()
+    dt = float(predictor.dt)
+
+    start, u_window, u_future = excitation(seed)
+    sim.set_params(float(g), float(m), float(l))
+    states = simulate(sim, start, np.concatenate([u_window, u_future]))  # (60, 2): after each u
+    all_states = np.concatenate([start[None], states])  # (61, 2): x_0 .. x_60
+    window_state, state0, truth_state = all_states[:WINDOW], all_states[WINDOW], all_states[WINDOW + 1:]
+    window_obs, x0, truth_obs = observe(window_state), observe(state0), observe(truth_state)
+    t_sim = time.perf_counter()
+
+    ident = predictor.identify(window_obs[None], u_window[None])
+    t_ident = time.perf_counter()
+
+    mean_pred = predictor.predict(window_obs[None], u_window[None], x0[None], u_future[None], samples=0, solver=solver)
+    if samples > 0:
+        sample_pred = predictor.predict(
+            window_obs[None], u_window[None], x0[None], u_future[None], samples=samples, solver=solver, seed=seed
+        )[:, 0]
+    else:
+        sample_pred = np.zeros((0, HORIZON, window_obs.shape[-1]))
+    t_pred = time.perf_counter()
+
+    eig_samples = posterior_eigenvalues(predictor, ident.d_mean[0], ident.d_std[0], samples, seed)
+    omega, lam_star, amplitude = dominant_frequency(predictor, ident.A_d[0], window_obs, dt)
+    t_eig = time.perf_counter()
+
+    pred_mean = np.asarray(mean_pred[0, 0], dtype=np.float64)
+    err = angle_normalize(theta_from_obs(pred_mean) - truth_state[:, 0])
+    ms = 1000.0
+    return IdentifyResult(
+        g=float(g), m=float(m), l=float(l), seed=int(seed), solver=solver, samples=int(samples), dt=dt,
+        start_state=start, window_obs=window_obs, window_state=window_state, window_u=u_window,
+        x0=x0, state0=state0, u_future=u_future,
+        pred_mean=pred_mean, pred_samples=np.asarray(sample_pred, dtype=np.float64),
+        truth_obs=truth_obs, truth_state=truth_state,
+        eigenvalues=ident.eigenvalues[0].astype(np.complex128), eigenvalue_samples=eig_samples,
+        mode_amplitude=amplitude, identified_frequency=omega, dominant_eigenvalue=lam_star,
+        true_frequency=true_frequency(g, l), rmse_theta=float(np.sqrt(np.mean(err**2))),
+        in_distribution=in_training_range(g, m, l),
+        timings={
+            "simulate": (t_sim - t_start) * ms, "identify": (t_ident - t_sim) * ms,
+            "predict": (t_pred - t_ident) * ms, "eigenvalues": (t_eig - t_pred) * ms,
+            "total": (t_eig - t_start) * ms,
+        },
+    )
+
+
+# -- MPC swing-up ------------------------------------------------------------------------------
+#: MPC horizon (control steps) of the explorer's swing-up, as the paper
+MPC_HORIZON = 24
+#: closed-loop steps of a swing-up episode, as Pendulum-v1's time limit
+MPC_STEPS = 200
+
+
+@dataclass
+class MPCResult:
+    """One closed-loop swing-up (:func:`run_mpc`). T = ``steps``, H = ``horizon`` (24).
+
+    Steps ``0 … 29`` apply the seeded Perlin excitation (the controller needs 30 observed
+    pairs to identify); from step 30 on the latent MPC acts. Arrays float64.
+    """
+
+    g: float
+    m: float
+    l: float  # noqa: E741
+    seed: int
+    dt: float
+    horizon: int
+    excitation_steps: int
+    states: np.ndarray
+    """(T+1, 2) closed-loop (θ, θ̇) in rad, rad/s (θ continuous), the start first"""
+    obs: np.ndarray
+    """(T+1, 3) observations (cos θ, sin θ, θ̇)"""
+    torques: np.ndarray
+    """(T, 1) applied torques, N·m"""
+    costs: np.ndarray
+    """(T,) stage costs normalize(θ)² + 0.1 θ̇² + 0.001 τ² of the state before each step"""
+    plans_theta: np.ndarray
+    """(T, H+1) the plan made at each step as θ (rad, decoded from the planned latents, the
+    current θ first; during the excitation the excitation torques and NaN angles)"""
+    plans_torque: np.ndarray
+    """(T, H, 1) planned torques at each step, N·m (excitation steps: NaN)"""
+    solve_times: np.ndarray
+    """(T,) identify + QP seconds per controlled step (NaN during the excitation)"""
+    used_safe_action: np.ndarray
+    """(T,) bool: the QP failed and the safe action was applied"""
+    success: bool
+    """by :data:`success_rule`"""
+    success_rule: str
+    in_distribution: dict[str, bool]
+    cancelled: bool = False
+    """True if ``should_stop`` ended the episode early (the arrays are then incomplete)"""
+    timings: dict[str, float] = field(default_factory=dict)
+    """wall-clock ms: total, per controlled step (median)"""
+
+    @property
+    def total_cost(self) -> float:
+        """Sum of the stage costs (Gymnasium's return is its negative)."""
+        return float(np.sum(self.costs))
+
+    @property
+    def running_cost(self) -> np.ndarray:
+        """(T,) cumulative cost."""
+        return np.cumsum(self.costs)
+
+
+class _Stop(Exception):
+    """Raised inside the closed loop when ``should_stop()`` says so."""
+
+
+class _SimSystem(Pendulum):
+    """A single-instance simulator seen as a batched system of E = 1 (the closed loop's input)."""
+
+    def __init__(self, sim: PendulumSim) -> None:
+        self._sim = sim
+
+    def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
+        if len(state) != 1:
+            raise ValueError(f"a single simulator steps one instance, got {len(state)}")
+        g, m, l = (float(v) for v in params[0])  # noqa: E741
+        self._sim.set_params(g, m, l)
+        self._sim.reset(np.asarray(state[0], dtype=np.float64))
+        return np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)[None]
+
+
+class _PlanTap:
+    """Passes a controller through and keeps each step's planned torques and latents."""
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+        self.name = getattr(controller, "name", "controller")
+        self.needs_history = getattr(controller, "needs_history", True)
+        self.plans: dict[int, tuple[np.ndarray, np.ndarray, float, bool]] = {}
+        self.t = 0
+
+    def reset(self, n: int | None = None) -> None:
+        self.controller.reset(n)
+        self.plans.clear()
+
+    def act_batch(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray):
+        t0 = time.perf_counter()
+        u, info = self.controller.act_batch(obs_history, u_history, obs)
+        seconds = time.perf_counter() - t0
+        self.plans[self.t] = (np.asarray(info.plan[0], dtype=np.float64), np.asarray(info.z_pred[0], dtype=np.float64),
+                              seconds, bool(info.used_safe_action[0]))
+        return u, info
+
+
+def run_mpc(
+    predictor: Predictor,
+    sim: PendulumSim,
+    g: float,
+    m: float,
+    l: float,  # noqa: E741
+    seed: int = 0,
+    steps: int = MPC_STEPS,
+    should_stop=None,
+    controller=None,
+) -> MPCResult:
+    """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.controllers.LatentMPCController`,
+    24-step plans) on the simulator with g (m/s²), m (kg), l (m).
+
+    The episode is :func:`vcnode.mpc.closed_loop.run_batch`'s: start hanging down at rest
+    (θ = π, θ̇ = 0), 30 steps of seeded Perlin excitation (``excitation_actions(seed)``) so
+    the controller has its 30 observed pairs, then at every step the controller identifies
+    from the last 30 pairs, solves the QP and applies the first torque. Every plan is kept
+    (torques, and θ decoded from the planned latents). ``should_stop()`` (optional) is asked
+    after every step; when it returns True the episode ends with ``cancelled=True``.
+    ``controller`` (optional) reuses a controller (its cost lifting is done once).
+    """
+    from vcnode.mpc.closed_loop import EXCITATION_STEPS, excitation_actions, run_batch
+    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+
+    if steps <= EXCITATION_STEPS:
+        raise ValueError(f"an MPC episode needs more than the {EXCITATION_STEPS} excitation steps, got steps={steps}")
+    t_start = time.perf_counter()
+    controller = controller or LatentMPCController(predictor, LatentMPCConfig(horizon=MPC_HORIZON))
+    horizon = int(controller.config.horizon)
+    tap = _PlanTap(controller)
+    sim.set_params(float(g), float(m), float(l))  # validates before anything runs
+
+    def on_step(t: int) -> None:
+        tap.t = t + 1
+        if should_stop is not None and should_stop():
+            raise _Stop
+
+    start = np.array([[np.pi, 0.0]])
+    params = np.array([[g, m, l]], dtype=np.float64)
+    excitation_u = excitation_actions(int(seed), 1, EXCITATION_STEPS)
+    base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), horizon=horizon,
+                excitation_steps=EXCITATION_STEPS, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
+    try:
+        episode = run_batch(_SimSystem(sim), params, start, tap, steps=steps, excitation=excitation_u,
+                            on_step=on_step)
+    except _Stop:
+        empty = np.zeros((0,))
+        return MPCResult(states=np.zeros((0, 2)), obs=np.zeros((0, 3)), torques=np.zeros((0, 1)), costs=empty,
+                         plans_theta=np.zeros((0, horizon + 1)), plans_torque=np.zeros((0, horizon, 1)),
+                         solve_times=empty, used_safe_action=np.zeros(0, dtype=bool), success=False,
+                         cancelled=True, **base)
+    states = episode.state[0]
+    states = np.stack([np.unwrap(states[:, 0]), states[:, 1]], axis=1)
+    T = steps
+    plans_theta = np.full((T, horizon + 1), np.nan)
+    plans_torque = np.full((T, horizon, 1), np.nan)
+    solve_times = np.full(T, np.nan)
+    safe = np.zeros(T, dtype=bool)
+    controlled = sorted(tap.plans)
+    if controlled:
+        z = np.stack([tap.plans[t][1] for t in controlled])  # (C, H, nz)
+        finite = np.all(np.isfinite(z), axis=(1, 2))
+        decoded = np.full(z.shape[:2] + (3,), np.nan)
+        if np.any(finite):
+            decoded[finite] = predictor.decode(z[finite].astype(np.float32))
+        for row, t in enumerate(controlled):
+            plan_u, _, seconds, used_safe = tap.plans[t]
+            plans_torque[t] = plan_u.reshape(horizon, 1)
+            theta_now = states[t, 0]
+            plans_theta[t, 0] = theta_now
+            if finite[row]:
+                plans_theta[t, 1:] = _continue_angle(theta_from_obs(decoded[row]), theta_now)
+            solve_times[t] = seconds
+            safe[t] = used_safe
+    total_ms = (time.perf_counter() - t_start) * 1000.0
+    return MPCResult(
+        states=states, obs=episode.obs[0], torques=episode.u[0], costs=episode.cost[0],
+        plans_theta=plans_theta, plans_torque=plans_torque, solve_times=solve_times, used_safe_action=safe,
+        success=swing_up_success(states), timings={
+            "total": total_ms, "step_median": float(np.nanmedian(solve_times)) * 1000.0 if controlled else float("nan")},
+        **base,
+    )
+
+
+SUCCESS_RULE = "strict: |θ| < 0.1 rad and |θ̇| < 0.5 rad/s at each of the last 50 states"
+
+
+def swing_up_success(states: np.ndarray) -> bool:
+    """The evaluation's strict rule (:func:`vcnode.evaluate.control.success_strict`) on the
+    closed-loop states (T+1, 2), θ wrapped to [-π, π)."""
+    from vcnode.evaluate.control import success_strict
+
+    theta = angle_normalize(np.asarray(states[:, 0], dtype=np.float64))
+    return bool(success_strict(theta[None], np.asarray(states[:, 1], dtype=np.float64)[None])[0])

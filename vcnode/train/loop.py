@@ -1,0 +1,383 @@
+"""The training loop: ELBO with decaying teacher forcing, noise, Adam, validation, checkpoints.
+
+``train(config, data_paths, out_dir)`` does, for ``config.epochs × config.steps_per_epoch``
+steps or until ``config.minutes`` of training wall time (whichever comes first):
+
+1. seeds ``torch``/``numpy`` with ``config.seed``; loads and normalises the data, split by
+   instance (:mod:`vcnode.train.data`);
+2. each step draws ``batch_size`` random windows of 61 steps from the training instances and
+   minimises ``model.training_loss(x, u, teacher_forcing=tf(p), generator, noise_std)``
+   (negative ELBO with prior N(0, I); random rollout starts and input noise happen inside),
+   with Adam, warm-up + cosine learning rate and gradient clipping (:mod:`vcnode.train.config`);
+3. after each epoch validates on fixed windows of the held-out instances: the loss terms with
+   no teacher forcing and no noise, and ``val_rmse``, the RMSE of the 30-step prediction from
+   ``x[30]`` under ``u[30:60]`` against ``x[31:61]`` (normalised units, over all observation
+   features, steps and windows; posterior mean, ``exact`` solver);
+4. writes ``out_dir/last/`` (checkpoint + optimiser + ``train_state.json``) every epoch and
+   ``out_dir/best/`` (checkpoint) whenever ``val_rmse`` improves. ``resume=True`` continues from
+   ``out_dir/last/`` at the saved step with the saved optimiser and RNG states.
+
+Ctrl-C or SIGTERM stops after the current step and still saves.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import shlex
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from vcnode.data.windows import CONTEXT, HORIZON
+from vcnode.models.base import Model
+from vcnode.models.checkpoint import load_checkpoint, save_checkpoint
+from vcnode.models.registry import MODEL_KINDS
+from vcnode.train.config import TrainConfig
+from vcnode.train.data import TrainData, fixed_windows, load_training_data, sample_windows
+from vcnode.train.resume import TrainState, load_training_state, read_train_state, save_training_state
+
+BEST, LAST = "best", "last"
+#: give up after this many consecutive non-finite losses
+MAX_BAD_STEPS = 50
+
+
+class TrainError(Exception):
+    """Training cannot start or continue; the message says why."""
+
+
+@dataclass
+class TrainResult:
+    """What a run produced: the directories and the final state (``state.history`` per epoch)."""
+
+    best_dir: Path
+    last_dir: Path
+    state: TrainState
+    stopped_by: str
+    """``"epochs"``, ``"minutes"`` or ``"interrupt"``"""
+
+
+# --- schedules ------------------------------------------------------------------------------
+def progress(step: int, elapsed_s: float, config: TrainConfig) -> float:
+    """Training progress in [0, 1]: the larger of the step and time-budget fractions."""
+    p = step / max(1, config.total_steps)
+    if config.minutes is not None:
+        p = max(p, elapsed_s / (60.0 * config.minutes))
+    return min(1.0, max(0.0, p))
+
+
+def teacher_forcing(p: float, config: TrainConfig) -> float:
+    """Linear decay ``tf_start -> tf_end`` over the first ``tf_decay`` of progress."""
+    frac = min(1.0, p / config.tf_decay)
+    return float(config.tf_start + (config.tf_end - config.tf_start) * frac)
+
+
+def learning_rate(step: int, p: float, config: TrainConfig) -> float:
+    """Linear warm-up over ``warmup_steps`` (at most a tenth of all steps), then cosine
+    ``lr -> lr_final`` over progress."""
+    cosine = config.lr_final + 0.5 * (config.lr - config.lr_final) * (1.0 + math.cos(math.pi * p))
+    warmup = min(config.warmup_steps, config.total_steps // 10)
+    if warmup > 0 and step < warmup:
+        return cosine * (step + 1) / warmup
+    return cosine
+
+
+# --- building -------------------------------------------------------------------------------
+def resolve_kind(kind: str) -> str:
+    """The registry key for a CLI name (``cnode-vae`` and ``cnode_vae`` both work)."""
+    if kind in MODEL_KINDS:
+        return kind
+    alt = kind.replace("-", "_")
+    if alt in MODEL_KINDS:
+        return alt
+    raise TrainError(f"unknown model kind {kind!r}; choose one of {', '.join(sorted(MODEL_KINDS))}")
+
+
+def needs_params(model: Model) -> bool:
+    """True for models fed the true physical parameters (the oracle)."""
+    return bool(getattr(model, "needs_params", False))
+
+
+def build_model(config: TrainConfig, data: TrainData) -> Model:
+    """The model of ``config.model`` sized for ``data``. ``model_overrides`` set the fields the
+    kind's config has (others, e.g. ``latent_dim`` for ``cnode``, do not apply and are skipped).
+    The oracle's parameter normalisation is the system's nominal ± 30 % (data mean/std where a
+    nominal is 0)."""
+    import dataclasses
+
+    config_cls, model_cls = MODEL_KINDS[resolve_kind(config.model)]
+    fields = {f.name for f in dataclasses.fields(config_cls)}
+    values: dict[str, Any] = dict(obs_dim=data.obs_dim, action_dim=data.action_dim, dt=data.dt,
+                                  context_len=CONTEXT, horizon=HORIZON)
+    if "param_center" in fields:
+        from vcnode.systems import get_system
+
+        nominal = np.asarray(get_system(data.system).nominal, dtype=np.float64)
+        p = data.p_train.double().numpy()
+        center = np.where(nominal != 0, nominal, p.mean(0))
+        scale = np.where(nominal != 0, 0.3 * np.abs(nominal), p.std(0) + 1e-6)
+        values.update(param_dim=int(p.shape[1]), param_center=center.tolist(), param_scale=scale.tolist())
+    values.update(config.model_overrides)
+    try:
+        return model_cls(config_cls(**{k: v for k, v in values.items() if k in fields}))
+    except (TypeError, ValueError) as exc:
+        raise TrainError(f"cannot build model {config.model!r}: {exc}") from None
+
+
+def generate_command(source: dict[str, Any]) -> str:
+    """The ``vcnode-app generate`` command that reproduces a dataset file (from its config)."""
+    c = source.get("config") or {}
+    parts = ["vcnode-app", "generate", str(c.get("system", "?")), "--episodes", str(c.get("episodes")),
+             "--steps", str(c.get("steps")), "--seed", str(c.get("seed")), "--actions", str(c.get("actions")),
+             "--start", str(c.get("start"))]
+    if c.get("randomize") is False:
+        parts.append("--nominal")
+    parts += ["--out", source["path"]]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+# --- validation -----------------------------------------------------------------------------
+@torch.no_grad()
+def validate(model: Model, x: torch.Tensor, u: torch.Tensor, seed: int, params: torch.Tensor | None = None,
+             chunk: int = 256) -> dict[str, float]:
+    """Loss terms (no teacher forcing, no noise, fixed random starts) and ``rmse`` of the
+    30-step prediction on windows ``x (W, 61, dx)``, ``u (W, 61, du)``, normalised units.
+    ``params (W, P)``: raw physical parameters per window, passed to the oracle only."""
+    was_training = model.training
+    model.eval()
+    gen = torch.Generator().manual_seed(int(seed) + 104729)
+    sums: dict[str, float] = {}
+    sq, count = 0.0, 0
+    for lo in range(0, x.shape[0], chunk):
+        xb, ub = x[lo:lo + chunk], u[lo:lo + chunk]
+        kw = dict(params=params[lo:lo + chunk]) if needs_params(model) else {}
+        out = model.training_loss(xb, ub, teacher_forcing=0.0, generator=gen, noise_std=0.0, **kw)
+        for key, value in out.items():
+            sums[key] = sums.get(key, 0.0) + float(value) * xb.shape[0]
+        pred = model.predict(xb[:, :CONTEXT], ub[:, :CONTEXT], xb[:, CONTEXT], ub[:, CONTEXT:CONTEXT + HORIZON],
+                             samples=0, solver="exact", **kw)[0]
+        sq += float(((pred - xb[:, CONTEXT + 1:]) ** 2).sum())
+        count += pred.numel()
+    model.train(was_training)
+    metrics = {key: value / x.shape[0] for key, value in sums.items()}
+    metrics["rmse"] = math.sqrt(sq / max(1, count))
+    return metrics
+
+
+# --- the loop -------------------------------------------------------------------------------
+class _StopFlag:
+    """Set by SIGTERM/SIGINT so the loop stops after the current step and saves."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> "_StopFlag":
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                self._old[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def _handler(self, signum, frame) -> None:  # noqa: ANN001
+        self.raised = True
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: str, command: str | None,
+          metrics: dict[str, float]) -> dict[str, Any]:
+    return dict(
+        system=data.system,
+        model_kind=config.model,
+        seed=config.seed,
+        commands=dict(data=[generate_command(s) for s in data.sources], train=command),
+        data=dict(files=data.sources, train_instances=int(len(data.train_idx)), val_instances=int(len(data.val_idx)),
+                  steps_per_episode=int(data.x_train.shape[1]), dt=data.dt,
+                  normalisation="min-max per feature on the training instances; actions by the control limits"),
+        train_config=config.to_dict(),
+        training=dict(steps=state.step, epochs=state.epoch, time_s=round(state.elapsed_s, 1), stopped_by=stopped_by,
+                      machine=f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
+                      threads=torch.get_num_threads(), torch=torch.__version__),
+        metrics=dict(metrics, best_val_rmse=None if math.isinf(state.best_val_rmse) else state.best_val_rmse,
+                     best_epoch=state.best_epoch,
+                     measure="val_rmse: RMSE of the 30-step prediction, min-max normalised units, all observation "
+                             "features, held-out instances"),
+        history=state.history,
+    )
+
+
+def train(
+    config: TrainConfig,
+    data_paths: Sequence[str | os.PathLike] | None,
+    out_dir: str | os.PathLike,
+    *,
+    resume: bool = False,
+    show_progress: bool = True,
+    command: str | None = None,
+    log: Callable[[str], None] | None = None,
+    extend: dict[str, Any] | None = None,
+) -> TrainResult:
+    """Train (or with ``resume`` continue) a model; see the module docstring. ``data_paths`` may
+    be None when resuming (the saved ones are used). ``command`` is recorded in the model card.
+    A resumed run keeps its saved settings except ``epochs`` and ``minutes``: those of ``extend``
+    when given (e.g. only what a user set), else those of ``config``.
+    Raises ``TrainError``/``DatasetError``/``ResumeError``/``CheckpointError`` with one readable line."""
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    best_dir, last_dir = out / BEST, out / LAST
+    saved: dict[str, Any] | None = None
+    if resume:
+        saved = read_train_state(last_dir)
+        old = TrainConfig.from_dict(saved["train_config"])
+        # a resumed run keeps its settings; only the budget (epochs, minutes) may be extended
+        budget = dict(epochs=config.epochs, minutes=config.minutes) if extend is None else dict(extend)
+        unknown = sorted(set(budget) - {"epochs", "minutes"})
+        if unknown:
+            raise TrainError(f"a resumed run can only change epochs and minutes, not {unknown}")
+        config = TrainConfig.from_dict(dict(old.to_dict(), **budget))
+        data_paths = list(data_paths) if data_paths else list(saved.get("data_paths", []))
+    if not data_paths:
+        raise TrainError("no --data file given")
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
+    config.model = resolve_kind(config.model)
+
+    torch.set_num_threads(max(1, min(2, config.threads)))
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed)
+    data = load_training_data(data_paths, config.val_fraction, config.seed, system=config.system)
+    x_val, u_val, inst_val = fixed_windows(data.x_val, data.u_val, config.val_windows, config.seed)
+    p_val = data.p_val[inst_val]
+    batch_gen = torch.Generator().manual_seed(config.seed)
+    loss_gen = torch.Generator().manual_seed(config.seed + 1)
+    rngs = {"batch": batch_gen, "loss": loss_gen}
+
+    if saved is not None:
+        model = load_checkpoint(last_dir).model
+        if type(model) is not MODEL_KINDS[resolve_kind(config.model)][1]:
+            raise TrainError(f"{last_dir} holds a {type(model).__name__}, not {config.model!r}")
+        state = TrainState.from_dict(saved["state"])
+    else:
+        model = build_model(config, data)
+        state = TrainState()
+    model.float().train()
+    params = [p for p in model.parameters() if p.requires_grad]
+    trainable = bool(params)
+    optimizer = torch.optim.Adam(params if trainable else [torch.nn.Parameter(torch.zeros(1))],
+                                 lr=config.lr, weight_decay=config.weight_decay)
+    if saved is not None:
+        load_training_state(last_dir, optimizer, rngs)
+    extra = dict(train_config=config.to_dict(), data_paths=[str(p) for p in data_paths])
+    say = log or (lambda msg: tqdm.write(msg, file=sys.stderr))
+    say(f"train {config.model} on {data.system}: {len(data.train_idx)} train / {len(data.val_idx)} val instances, "
+        f"{sum(p.numel() for p in params)} parameters, from step {state.step}")
+
+    stopped_by = "epochs"
+    metrics: dict[str, float] = {}
+    bad = 0
+    session_start = time.monotonic()
+    base_elapsed = state.elapsed_s
+    tty = sys.stderr.isatty()
+    bar = tqdm(total=config.total_steps, initial=min(state.step, config.total_steps), disable=not show_progress,
+               desc=f"{config.model}/{data.system}", unit="step", dynamic_ncols=True, mininterval=0.5 if tty else 30.0,
+               file=sys.stderr)
+    running: dict[str, float] = {}
+
+    def budget_left() -> bool:
+        return config.minutes is None or state.elapsed_s < 60.0 * config.minutes
+
+    def end_epoch() -> None:
+        nonlocal metrics
+        val = validate(model, x_val, u_val, config.seed, p_val)
+        state.epoch += 1
+        metrics = {f"val_{k}": v for k, v in val.items()}
+        metrics.update({f"train_{k}": v for k, v in running.items()})
+        row = dict(epoch=state.epoch, step=state.step, time_s=round(state.elapsed_s, 1),
+                   lr=learning_rate(state.step, progress(state.step, state.elapsed_s, config), config),
+                   tf=teacher_forcing(progress(state.step, state.elapsed_s, config), config), **metrics)
+        state.history.append({k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()})
+        improved = val["rmse"] < state.best_val_rmse
+        if improved:
+            state.best_val_rmse, state.best_epoch = val["rmse"], state.epoch
+        card = _card(config, data, state, stopped_by, command, metrics)
+        save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
+        save_training_state(last_dir, optimizer, state, extra, rngs)
+        if improved or not (best_dir / "weights.safetensors").exists():
+            save_checkpoint(best_dir, model, data.normalizer(), card, system=data.system)
+        say(f"epoch {state.epoch} step {state.step} {state.elapsed_s:.0f}s: train loss {running.get('loss', float('nan')):.5f} "
+            f"recon {running.get('recon', float('nan')):.5f} | val loss {val['loss']:.5f} recon {val['recon']:.5f} "
+            f"kl {val['kl']:.3f} rmse {val['rmse']:.5f}{' *' if improved else ''}")
+
+    with _StopFlag() as flag:
+        steps_in_epoch = 0  # a resumed run starts a fresh epoch
+        while state.step < config.total_steps and budget_left() and not flag.raised:
+            if not trainable:
+                state.step = config.total_steps
+                break
+            p = progress(state.step, state.elapsed_s, config)
+            tf, lr = teacher_forcing(p, config), learning_rate(state.step, p, config)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            xb, ub, inst = sample_windows(data.x_train, data.u_train, config.batch_size, batch_gen)
+            kw = dict(params=data.p_train[inst]) if needs_params(model) else {}
+            out_terms = model.training_loss(xb, ub, teacher_forcing=tf, generator=loss_gen,
+                                            noise_std=config.noise_std, **kw)
+            loss = out_terms["loss"]
+            beta = getattr(model.config, "beta", None)
+            if config.kl_warmup > 0 and beta is not None and "kl" in out_terms:
+                loss = loss + (beta * min(1.0, p / config.kl_warmup) - beta) * out_terms["kl"]
+            optimizer.zero_grad(set_to_none=True)
+            if not torch.isfinite(loss):
+                bad += 1
+                if bad >= MAX_BAD_STEPS:
+                    raise TrainError(f"{bad} non-finite losses in a row at step {state.step}; lower --lr")
+            else:
+                bad = 0
+                loss.backward()
+                if config.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+                optimizer.step()
+                for key, value in out_terms.items():
+                    v = float(value.detach())
+                    running[key] = v if key not in running else 0.95 * running[key] + 0.05 * v
+            state.step += 1
+            steps_in_epoch += 1
+            state.elapsed_s = base_elapsed + time.monotonic() - session_start
+            bar.update(1)
+            bar.set_postfix(loss=f"{running.get('loss', float('nan')):.4f}", recon=f"{running.get('recon', float('nan')):.4f}",
+                            kl=f"{running.get('kl', float('nan')):.2f}", tf=f"{tf:.2f}", lr=f"{lr:.1e}", refresh=False)
+            if steps_in_epoch >= config.steps_per_epoch:
+                end_epoch()
+                steps_in_epoch = 0
+        if flag.raised:
+            stopped_by = "interrupt"
+        elif not budget_left() and state.step < config.total_steps:
+            stopped_by = "minutes"
+        if steps_in_epoch > 0 or state.epoch == 0 or not (last_dir / "train_state.json").exists():
+            end_epoch()  # a partial epoch: validate and save so nothing is lost
+        else:  # rewrite the cards with the final stop reason
+            card = _card(config, data, state, stopped_by, command, metrics)
+            save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
+            save_training_state(last_dir, optimizer, state, extra, rngs)
+    bar.close()
+    say(f"stopped by {stopped_by} after {state.step} steps, {state.elapsed_s:.0f}s; best val rmse "
+        f"{state.best_val_rmse:.5f} (epoch {state.best_epoch}); checkpoints in {best_dir} and {last_dir}")
+    return TrainResult(best_dir, last_dir, state, stopped_by)
+
+
+__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "learning_rate", "needs_params",
+           "progress", "resolve_kind", "teacher_forcing", "train", "validate"]
