@@ -30,6 +30,24 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.settings import STATIC_DIR, Settings
 
 
+def _mount_offline_docs(app: FastAPI) -> None:
+    """Serve Swagger UI at ``/docs`` from the ``swagger-ui-bundle`` wheel instead of a CDN."""
+    import swagger_ui_bundle
+    from fastapi.openapi.docs import get_swagger_ui_html
+
+    app.mount("/docs-assets", StaticFiles(directory=swagger_ui_bundle.swagger_ui_path), name="docs-assets")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> Response:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=f"{app.title} - API docs",
+            swagger_js_url="/docs-assets/swagger-ui-bundle.js",
+            swagger_css_url="/docs-assets/swagger-ui.css",
+            swagger_favicon_url="/docs-assets/favicon-32x32.png",
+        )
+
+
 @dataclass
 class AppContext:
     """Everything the routes need, built in the lifespan (``app.state.ctx``)."""
@@ -149,6 +167,7 @@ def create_app(
                     "identify a pendulum from 30 steps, predict, inspect eigenvalues, swing it up with latent MPC.",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None,  # served below from local files: no CDN, the page works offline
     )
     app.add_exception_handler(RequestValidationError, _on_validation_error)  # type: ignore[arg-type]
     app.add_exception_handler(StarletteHTTPException, _on_http_error)  # type: ignore[arg-type]
@@ -159,6 +178,7 @@ def create_app(
     app.include_router(router)
     app.include_router(files)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    _mount_offline_docs(app)
 
     @app.get("/favicon.ico", include_in_schema=False)
     def favicon() -> Response:

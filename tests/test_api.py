@@ -35,7 +35,9 @@ def test_health_and_model_card(client: TestClient) -> None:
     card = client.get("/api/model").json()
     assert card["model"] == "vcnodeti" and card["latent_dim"] > 0 and card["context_len"] == 30
     assert card["dt"] == pytest.approx(0.05)
-    assert client.get("/docs").status_code == 200
+    docs = client.get("/docs")
+    assert docs.status_code == 200 and "cdn" not in docs.text.lower()  # offline: no CDN assets
+    assert client.get("/docs-assets/swagger-ui-bundle.js").status_code == 200
     assert "/api/identify" in client.get("/openapi.json").json()["paths"]
 
 
