@@ -5,8 +5,15 @@ command so ``vcnode-app --help`` stays fast."""
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 
 import typer
+
+# MuJoCo picks its GL backend at import: offscreen rendering (camera images in recordings,
+# the explorer) needs EGL on a headless Linux machine. Set before any command imports mujoco.
+if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 #: modules under ``app.commands`` that register subcommands, in help order
 COMMANDS: tuple[str, ...] = (

@@ -10,6 +10,7 @@ those; the batch test asserts the rate over all 12 seeds does not fall below 4 o
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from test_controllers import shipped_predictor
 from vcnode.evaluate.control import success_strict
@@ -17,6 +18,8 @@ from vcnode.mpc.closed_loop import excitation_actions, run_batch, run_env_episod
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.systems import get_system
 from vcnode.systems.pendulum import Pendulum
+
+torch.set_num_threads(1)  # 2 shared cores: more threads only contend
 
 NOMINAL = np.array([[10.0, 1.0, 1.0]])
 DOWN = np.array([[np.pi, 0.0]])

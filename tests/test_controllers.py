@@ -6,12 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from vcnode.evaluate.control import success_cadm, success_strict
 from vcnode.mpc.closed_loop import excitation_actions, run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController, pendulum_linearisation
 from vcnode.mpc.reference_ilqr import ILQRController
 from vcnode.systems.pendulum import Pendulum
+
+torch.set_num_threads(1)  # 2 shared cores: more threads only contend
 
 #: the checkpoint the learned-controller tests run against (shipped by the training task)
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "models" / "mujoco-pendulum-vcnodeti"
