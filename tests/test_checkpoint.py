@@ -193,3 +193,26 @@ def test_predictor_rejects_bad_shapes(saved):
         pred.predict(x[:, :30], u[:, :30], x[:, 30], u[:2, 30:60])
     with pytest.raises(ValueError, match="z must end"):
         pred.decode(np.zeros((2, 5)))
+
+
+def test_predictor_rejects_non_finite_input_with_a_clear_error(tmp_path) -> None:
+    """NaN in the history must be a ValueError, not a LAPACK abort inside the eigenvalue call."""
+    import numpy as np
+    import pytest
+
+    from vcnode.models.predictor import Predictor
+
+    from pathlib import Path
+
+    pred = Predictor.load(Path(__file__).resolve().parents[1] / "assets/models/mujoco-pendulum-vcnodeti")
+    x = np.zeros((1, 30, 3))
+    x[..., 0] = 1.0
+    u = np.zeros((1, 30, 1))
+    pred.identify(x, u)  # finite input works
+    x[0, 5, 2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        pred.identify(x, u)
+    u[0, 3, 0] = np.inf
+    x[0, 5, 2] = 0.0
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        pred.identify(x, u)

@@ -60,12 +60,14 @@ class Predictor:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != ndim or x.shape[-1] != self.obs_dim:
             raise ValueError(f"{name} must have {ndim} axes, the last of size {self.obs_dim}; got {x.shape}")
+        _check_finite(x, name)
         return torch.as_tensor(self.x_norm.transform(x), dtype=torch.float32)
 
     def _u(self, u: np.ndarray, name: str, batch: int) -> torch.Tensor:
         u = np.asarray(u, dtype=np.float64)
         if u.ndim != 3 or u.shape[0] != batch or u.shape[-1] != self.action_dim:
             raise ValueError(f"{name} must be ({batch}, T, {self.action_dim}); got {u.shape}")
+        _check_finite(u, name)
         return torch.as_tensor(self.u_norm.transform(u), dtype=torch.float32)
 
     # --- public ---------------------------------------------------------------------------
@@ -143,3 +145,9 @@ class Predictor:
     def eigenvalues(self, x_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:
         """Complex eigenvalues ``(B, nz)`` of the identified A_d (|λ| descending)."""
         return self.identify(x_hist, u_hist).eigenvalues
+
+
+def _check_finite(a: np.ndarray, name: str) -> None:
+    """Reject NaN/inf early: LAPACK's eigenvalue routine aborts the process on them."""
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinite values")
