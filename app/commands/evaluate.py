@@ -2,7 +2,9 @@
 (``app/commands/evaluate_control.py``, registered when present).
 
 Example: ``vcnode-app evaluate identify --model assets/models/mujoco-pendulum-vcnodeti
---episodes 1000 --seed 12345 --json``; JSON keys in :mod:`vcnode.evaluate.identify`.
+--episodes 1000 --seed 12345 --json [--rrd FILE]``; JSON keys in :mod:`vcnode.evaluate.identify`;
+``--rrd`` records the RMSE tables and ``--rrd-windows`` windows (``/eval/identify`` in
+:mod:`vcnode.recording.layout`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ def register(cli: typer.Typer) -> None:
         models_dir: Optional[str] = typer.Option(None, help="Where to look for baselines [default: assets/models]."),
         solvers: str = typer.Option("exact,euler,rk4,dopri5", help="Solvers to time, comma-separated."),
         latency: bool = typer.Option(True, "--latency/--no-latency", help="Time identify + 30-step predict."),
+        rrd: Optional[str] = typer.Option(None, "--rrd", help="Write a Rerun recording (.rrd): RMSE tables and a few windows."),
+        rrd_windows: int = typer.Option(4, help="Windows recorded with --rrd (truth and every model's prediction)."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """RMSE of 30-step predictions after identifying on 30 steps, and latency per solver."""
@@ -36,16 +40,31 @@ def register(cli: typer.Typer) -> None:
         torch.set_num_threads(1)
         from vcnode.evaluate.identify import ASSETS_MODELS, BenchmarkError, format_table, run_identify_benchmark
         from vcnode.models.checkpoint import CheckpointError
+        from vcnode.recording.log_eval import check_eval_path
+        from vcnode.recording.session import RecordingError
 
+        if rrd is not None:  # checked before any work
+            try:
+                check_eval_path(rrd)
+            except RecordingError as exc:
+                typer.echo(f"error: --rrd: {exc}", err=True)
+                raise typer.Exit(code=1)
+            if rrd_windows < 0:
+                typer.echo(f"error: --rrd-windows must be at least 0, got {rrd_windows}", err=True)
+                raise typer.Exit(code=1)
         names = [s.strip() for s in baselines.split(",") if s.strip()]
         select = None if names == ["all"] else ([] if names == ["none"] else names)
         try:
             result = run_identify_benchmark(model, episodes, seed, select, models_dir or ASSETS_MODELS,
-                                            [s.strip() for s in solvers.split(",") if s.strip()], latency)
+                                            [s.strip() for s in solvers.split(",") if s.strip()], latency,
+                                            rrd=rrd, rrd_windows=rrd_windows)
         except (BenchmarkError, CheckpointError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(code=1)
-        typer.echo(json.dumps(result, indent=2) if as_json else format_table(result))
+        text = json.dumps(result, indent=2) if as_json else format_table(result)
+        if result.get("rrd") and not as_json:
+            text += f"\nrecording: {result['rrd']}"
+        typer.echo(text)
 
     if importlib.util.find_spec("app.commands.evaluate_control") is not None:
         importlib.import_module("app.commands.evaluate_control").register(sub)

@@ -3,7 +3,9 @@
 Example: ``vcnode-app evaluate control --model assets/models/mujoco-pendulum-vcnodeti
 --instances 10000 --seed 0 --json --png runs/control.png``. The learned latent MPC and the
 true-dynamics references (iLQR MPC, energy shaping + LQR) run on the same instances and
-start sets; JSON keys are documented in :mod:`vcnode.evaluate.control`.
+start sets; JSON keys are documented in :mod:`vcnode.evaluate.control`. ``--rrd FILE``
+records the first ``--rrd-episodes`` (default 50) episodes of every controller and start set
+and the summary table (entity paths in :mod:`vcnode.recording.layout`, ``/eval/control``).
 Bad arguments print one ``error: ...`` line and exit 1.
 """
 
@@ -26,7 +28,9 @@ def control(
     workers: str = typer.Option("2", metavar="INT", help="Worker processes."),
     chunk: str = typer.Option("250", metavar="INT", help="Instances per task (batched identification size)."),
     png: Optional[str] = typer.Option(None, "--png", help="Write the figure (return histograms, θ(t)) here."),
-    rrd: Optional[str] = typer.Option(None, "--rrd", help="Rerun recording of a few episodes (not available yet)."),
+    rrd: Optional[str] = typer.Option(None, "--rrd", help="Write a Rerun recording (.rrd) of the episodes here."),
+    rrd_episodes: str = typer.Option("50", metavar="INT",
+                                     help="Episodes recorded per controller and start set (the first instances)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (stderr)."),
 ) -> None:
@@ -56,8 +60,17 @@ def control(
         fail(f"--instances must be at least 1, got {instances}")
     if workers < 1 or chunk < 1:
         fail("--workers and --chunk must be at least 1")
+    rrd_episodes = integer("rrd-episodes", rrd_episodes)
+    if rrd_episodes < 0:
+        fail(f"--rrd-episodes must be at least 0, got {rrd_episodes}")
     if rrd is not None:
-        fail("--rrd is not available yet")
+        from vcnode.recording.log_eval import check_eval_path
+        from vcnode.recording.session import RecordingError
+
+        try:
+            rrd = str(check_eval_path(rrd))
+        except RecordingError as exc:
+            fail(f"--rrd: {exc}")
     if not names or any(n not in CONTROLLERS for n in names):
         fail(f"--controllers must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}")
     if not start_sets or any(s not in STARTS for s in start_sets):
@@ -67,7 +80,8 @@ def control(
     if "vcnode" in names and not Path(model).is_dir():
         fail(f"--model {model}: checkpoint directory not found")
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
-                            starts=start_sets, workers=workers, chunk=chunk, png=png, progress=progress)
+                            starts=start_sets, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes,
+                            progress=progress)
     try:
         result = evaluate_control(cfg)
     except (CheckpointError, ValueError) as exc:
@@ -90,6 +104,8 @@ def format_table(result: dict) -> str:
             f"{k} {v['median']:.2f} / {v['p95']:.2f}" for k, v in lat.items()))
     if result.get("png"):
         lines.append(f"figure: {result['png']}")
+    if result.get("rrd"):
+        lines.append(f"recording: {result['rrd']}")
     return "\n".join(lines)
 
 

@@ -36,6 +36,9 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   ``total_single`` (identify_single + qp of the single-instance probe); each
   ``{"median", "p95"}``
 - ``png`` (str or null): the figure written (return histograms, θ(t) traces)
+- ``rrd`` (str or null): the Rerun recording written (``rrd``): per start set and controller
+  its metrics and the first ``rrd_episodes`` episodes' θ, θ̇, torque and stage cost
+  (paths in :mod:`vcnode.recording.layout`, ``/eval/control``)
 - ``config``: the :class:`ControlEvalConfig` used, field by field
 """
 
@@ -76,6 +79,10 @@ class ControlEvalConfig:
     #: control steps of the single-instance latency probe
     latency_steps: int = 60
     png: str | None = None
+    #: Rerun recording of the episodes (.rrd), or None
+    rrd: str | None = None
+    #: episodes recorded per controller and start set (the first instances)
+    rrd_episodes: int = 50
     progress: bool = True
     #: learned-controller settings (see vcnode.mpc.controllers.LatentMPCConfig)
     controller_options: dict = field(default_factory=dict)
@@ -147,6 +154,7 @@ def _run_task(task: dict) -> dict:
     theta, theta_dot = ep.theta, ep.state[..., 1]
     ctrl = slice(ep.excitation_steps, cfg.steps)
     keep = task["index"] < TRACE_INSTANCES
+    rec = task["index"] < (cfg.rrd_episodes if cfg.rrd else 0)
     return {
         "start": task["start"],
         "controller": task["controller"],
@@ -159,6 +167,10 @@ def _run_task(task: dict) -> dict:
         "identify_per_instance_s": ep.identify_s[ctrl] / len(params),
         "trace_index": task["index"][keep],
         "trace_theta": theta[keep],
+        "rec_index": task["index"][rec],
+        "rec_state": ep.state[rec],
+        "rec_torque": ep.u[rec, :, 0],
+        "rec_cost": ep.cost[rec],
     }
 
 
@@ -206,6 +218,10 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     for s in cfg.starts:
         if s not in STARTS:
             raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
+    if cfg.rrd:
+        from vcnode.recording.log_eval import check_eval_path
+
+        check_eval_path(cfg.rrd)  # RecordingError (a ValueError) before any work
     if "vcnode" in cfg.controllers:
         _predictor(cfg.model)  # fail early with the checkpoint's own message
     t_start = time.perf_counter()
@@ -258,6 +274,8 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
             m = {k: np.concatenate([o[k] for o in outs]) for k in
                  ("returns", "cadm", "strict", "safe", "qp_s", "identify_per_instance_s", "trace_index")}
             m["trace_theta"] = np.concatenate([o["trace_theta"] for o in outs]) if outs else np.zeros((0, cfg.steps + 1))
+            for k in ("rec_index", "rec_state", "rec_torque", "rec_cost"):
+                m[k] = np.concatenate([o[k] for o in outs])
             merged[(start, controller)] = m
             results[start][controller] = {
                 "success_cadm": float(m["cadm"].mean()),
@@ -280,7 +298,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     png = None
     if cfg.png:
         png = str(write_figure(cfg.png, merged, cfg))
-    return {
+    result = {
         "model": cfg.model,
         "system": cfg.system,
         "instances": N,
@@ -297,8 +315,20 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         "results": results,
         "latency_ms": latency,
         "png": png,
+        "rrd": cfg.rrd or None,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
     }
+    if cfg.rrd:
+        from vcnode.recording.log_eval import record_control_eval
+
+        episodes = {}
+        for key, m in merged.items():
+            idx = m["rec_index"]  # per-instance arrays are in instance order (chunks sorted above)
+            episodes[key] = {"index": idx, "state": m["rec_state"], "torque": m["rec_torque"], "cost": m["rec_cost"],
+                             "params": params[idx], "returns": m["returns"][idx], "cadm": m["cadm"][idx],
+                             "strict": m["strict"][idx]}
+        record_control_eval(cfg.rrd, result, episodes, system.param_names)
+    return result
 
 
 def write_figure(path: str | Path, merged: dict, cfg: ControlEvalConfig) -> Path:

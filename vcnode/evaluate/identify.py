@@ -30,6 +30,9 @@ JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints i
   "rmse_per_step": [30 floats], "latency_ms": {solver: {"batch_1": ms, "batch_256": ms}}}}``;
   a latency is ``null`` where a model does not support a solver
 - ``hold_rmse`` (float), ``threads`` (int), ``torch`` (str), ``wall_time_s`` (float)
+- ``rrd`` (str or null): the Rerun recording written (``rrd=``): the RMSE tables and, for the
+  first ``rrd_windows`` windows, truth and every model's prediction per feature (paths in
+  :mod:`vcnode.recording.layout`, ``/eval/identify``)
 
 Model names are the checkpoint folder names (e.g. ``mujoco-pendulum-vcnodeti``).
 """
@@ -224,11 +227,24 @@ def run_identify_benchmark(
     solvers: Sequence[str] = SOLVERS,
     latency: bool = True,
     repeats: int = 15,
+    rrd: str | Path | None = None,
+    rrd_windows: int = 4,
 ) -> dict[str, Any]:
     """Run the benchmark of the module docstring for checkpoint ``model`` and the baselines found
     under ``models_dir`` (``baselines``: kinds/folder names to keep; None = all; [] = none).
+    ``rrd``: also write a Rerun recording there (``rrd_windows`` windows of truth and predictions).
     Raises :class:`BenchmarkError` or ``CheckpointError`` with one readable message."""
     t_start = time.perf_counter()
+    if rrd is not None:
+        from vcnode.recording.log_eval import check_eval_path
+        from vcnode.recording.session import RecordingError
+
+        try:
+            rrd = check_eval_path(rrd)
+        except RecordingError as exc:
+            raise BenchmarkError(f"rrd: {exc}") from None
+        if rrd_windows < 0:
+            raise BenchmarkError(f"rrd_windows must be at least 0, got {rrd_windows}")
     if not isinstance(episodes, int) or episodes <= 0:
         raise BenchmarkError(f"episodes must be a positive integer, got {episodes!r}")
     if seed < 0:
@@ -247,20 +263,34 @@ def run_identify_benchmark(
     hold_n = np.repeat(ref.x_norm.transform(x[:, CONTEXT:CONTEXT + 1]), HORIZON, axis=1)
 
     models: dict[str, Any] = {}
+    keep = min(len(x), rrd_windows) if rrd is not None else 0
+    recorded: dict[str, np.ndarray] = {}
     for folder, loaded in [(main_dir, main)] + [(f, load_checkpoint(f)) for f in others]:
         runner = ref if loaded is main else _Runner(loaded)
         name = folder.name if folder.name not in ("best", "last") else f"{folder.parent.name}/{folder.name}"
-        pred_n = ref.x_norm.transform(runner.predict_raw(x, u, p))
+        pred_raw = runner.predict_raw(x, u, p)
+        recorded[name] = pred_raw[:keep]
+        pred_n = ref.x_norm.transform(pred_raw)
         entry: dict[str, Any] = dict(path=str(folder), kind=loaded.kind, **rmse_report(pred_n, target_n, features))
         entry["latency_ms"] = measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats) if latency else {}
         models[name] = entry
     rmse = {name: m["rmse"] for name, m in models.items()}
     hold = float(np.sqrt(((hold_n - target_n) ** 2).mean()))
     rmse["hold"] = hold
-    return dict(model=str(main_dir), kind=main.kind, system=main.system, episodes=int(len(x)), seed=int(seed),
-                context=CONTEXT, horizon=HORIZON, features=features, measure=MEASURE, data=used, rmse=rmse,
-                models=models, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
-                wall_time_s=round(time.perf_counter() - t_start, 2))
+    result = dict(model=str(main_dir), kind=main.kind, system=main.system, episodes=int(len(x)), seed=int(seed),
+                  context=CONTEXT, horizon=HORIZON, features=features, measure=MEASURE, data=used, rmse=rmse,
+                  models=models, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
+                  wall_time_s=round(time.perf_counter() - t_start, 2), rrd=None if rrd is None else str(rrd))
+    if rrd is not None:
+        from vcnode.recording.log_eval import record_identify_eval
+        from vcnode.systems import get_system
+
+        try:
+            names = list(get_system(main.system).param_names)
+        except Exception:  # a system without a registered class: windows without parameters
+            names = []
+        record_identify_eval(rrd, result, x[:keep], recorded, p[:keep], names[: p.shape[1]])
+    return result
 
 
 def format_table(result: dict[str, Any]) -> str:

@@ -56,6 +56,21 @@ entity path                                 archetype              meaning      
 ``/mpc/plan/theta``                         LineStrips3D           plan θ vs steps ahead      mpc_step
 ``/mpc/plan/torque``                        LineStrips3D           plan τ vs steps ahead      mpc_step
 ``/mpc/summary``                            AnyValues              success, cost, steps       mpc_step (m0)
+``/eval/control/info``                      TextDocument (md)      config + summary table     static
+``/eval/control/config``                    AnyValues              scalar config fields       static
+``/eval/control/<ctrl>/<start>/summary``    AnyValues              success rates, returns     static
+``/eval/control/<ctrl>/<start>/<i>/theta``  Scalars                closed-loop θ (rad)        mpc_step
+``/eval/control/<ctrl>/<start>/<i>/theta_dot``  Scalars            closed-loop θ̇ (rad/s)      mpc_step
+``/eval/control/<ctrl>/<start>/<i>/torque`` Scalars                applied torque (N·m)       mpc_step
+``/eval/control/<ctrl>/<start>/<i>/cost``   Scalars                stage cost                 mpc_step
+``/eval/control/<ctrl>/<start>/<i>/outcome``  AnyValues            instance, g, m, l, return, cadm, strict  static
+``/eval/identify/info``                     TextDocument (md)      config + RMSE table        static
+``/eval/identify/config``                   AnyValues              scalar config fields       static
+``/eval/identify/rmse``                     AnyValues              RMSE per model and hold    static
+``/eval/identify/models/<model>``           AnyValues              RMSE overall/per feature   static
+``/eval/identify/windows/<w>/<f>/truth``    Scalars                true feature, 61 steps     step
+``/eval/identify/windows/<w>/<f>/prediction/<model>``  Scalars     predicted, steps 31..60    step
+``/eval/identify/windows/<w>/params``       AnyValues              true parameters            static
 ==========================================  =====================  =========================  ==========
 
 Eigenvalues are drawn as points (Re λ, Im λ) of the complex plane. A 2D view draws +y
@@ -63,6 +78,18 @@ downwards; the eigenvalues of a real matrix come in conjugate pairs, so the pict
 same either way and the stored values are the true (re, im). Plans are curves against the
 steps ahead and a 2D view would draw them upside down, so they live in a z-up 3D frame
 (x = steps ahead, y = 0, z = θ in rad or τ in N·m) instead.
+
+Evaluation recordings (``vcnode-app evaluate control|identify --rrd FILE``) use only the
+``/eval`` paths. Control: ``<ctrl>`` is a controller (``vcnode``, ``ilqr``, ``energy_lqr``),
+``<start>`` a start set (``gym``, ``down``), ``<i>`` the instance index; each episode sits at
+``mpc_step`` 0..T (θ, θ̇: the T+1 visited states, the system's continuous angle; torque and
+cost: the T controls, ``k`` applied at state ``k``). Only the first ``--rrd-episodes``
+instances (default 50) of each controller and start set are stored; ``summary`` always
+covers all. Identify: ``<w>`` is the window index, ``<f>`` an observation feature
+(``cos_theta`` ...) or, for pendulums, ``theta`` (rad, unwrapped from cos/sin); on ``step``
+0..29 is the context, 30 the current state, 31..60 the predicted steps; ``<model>`` is the
+checkpoint folder name (escaped with ``rr.escape_entity_path_part``). Only the first
+``--rrd-windows`` windows (default 4) are stored; the RMSE tables cover all.
 """
 
 from __future__ import annotations
@@ -144,3 +171,63 @@ def sample_series(quantity: str, k: int) -> str:
 def rod(pendulum: str) -> str:
     """The capsule entity below a pendulum entity (``/world/pendulum/true/rod``)."""
     return f"{pendulum}/{ROD}"
+
+
+# -- evaluation recordings (vcnode-app evaluate ... --rrd) ------------------------------------
+EVAL = "/eval"
+EVAL_CONTROL = "/eval/control"
+EVAL_CONTROL_INFO = "/eval/control/info"
+EVAL_CONTROL_CONFIG = "/eval/control/config"
+EVAL_IDENTIFY = "/eval/identify"
+EVAL_IDENTIFY_INFO = "/eval/identify/info"
+EVAL_IDENTIFY_CONFIG = "/eval/identify/config"
+EVAL_IDENTIFY_RMSE = "/eval/identify/rmse"
+EVAL_IDENTIFY_MODELS = "/eval/identify/models"
+EVAL_IDENTIFY_WINDOWS = "/eval/identify/windows"
+#: quantities of one recorded control episode
+EPISODE_QUANTITIES = ("theta", "theta_dot", "torque", "cost")
+#: default cap on recorded episodes per controller and start set / on recorded windows
+EVAL_EPISODES = 50
+EVAL_WINDOWS = 4
+
+
+def _part(name: str) -> str:
+    import rerun as rr
+
+    return rr.escape_entity_path_part(str(name))
+
+
+def eval_control_set(controller: str, start: str) -> str:
+    """``/eval/control/<controller>/<start>``: one controller on one start set."""
+    return f"{EVAL_CONTROL}/{_part(controller)}/{_part(start)}"
+
+
+def eval_control_summary(controller: str, start: str) -> str:
+    """``/eval/control/<controller>/<start>/summary``: that set's metrics (static)."""
+    return f"{eval_control_set(controller, start)}/summary"
+
+
+def eval_episode(controller: str, start: str, instance: int, quantity: str) -> str:
+    """``/eval/control/<controller>/<start>/<instance>/<quantity>`` (quantity in
+    :data:`EPISODE_QUANTITIES` or ``outcome``)."""
+    return f"{eval_control_set(controller, start)}/{int(instance)}/{quantity}"
+
+
+def eval_identify_model(model: str) -> str:
+    """``/eval/identify/models/<model>``: one model's RMSE (static)."""
+    return f"{EVAL_IDENTIFY_MODELS}/{_part(model)}"
+
+
+def eval_window_truth(window: int, feature: str) -> str:
+    """``/eval/identify/windows/<window>/<feature>/truth``."""
+    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}/truth"
+
+
+def eval_window_prediction(window: int, feature: str, model: str) -> str:
+    """``/eval/identify/windows/<window>/<feature>/prediction/<model>``."""
+    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}/prediction/{_part(model)}"
+
+
+def eval_window_params(window: int) -> str:
+    """``/eval/identify/windows/<window>/params``: the window's true parameters (static)."""
+    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/params"

@@ -134,13 +134,11 @@ _SYSTEM_DEFAULTS: dict[str, dict[str, Any]] = {
     "spiral": dict(epochs=30, steps_per_epoch=200, batch_size=128, noise_std=0.003, tf_start=0.2, tf_decay=0.3,
                    kl_warmup=0.3,
                    # The paper's defaults (φ_dynamics MLP, Δ head at 0.01) kept the posterior at the
-                   # prior (KL 0.04 after 1,600 steps); without φ_dynamics d reaches the head directly.
-                   # With 4×128 encoder/decoder MLPs the fit was good (val RMSE 0.017) but the latent
-                   # pair was not W's (a non-linear conjugacy); the system is linear, so affine
-                   # encoder/decoder (hidden_layers=0) make the latent system similar to W and its
-                   # eigenvalues identifiable. The LSTM stays non-linear.
+                   # prior (KL 0.04 after 1,600 steps, one A for every W). Without φ_dynamics and with
+                   # the Δ head at scale 0.3, d is used (KL ~20) and 30-step predictions beat the hold.
+                   # (Affine encoder/decoder, hidden_layers=0, got stuck at the hold prediction.)
                    model_overrides=dict(latent_dim=2, embed_dim=8, beta=KL_BETA, phi_dynamics=False,
-                                        hidden_layers=0)),
+                                        delta_init_scale=0.3)),
     "pendulum": dict(epochs=60, steps_per_epoch=400, batch_size=128, noise_std=0.01,
                      model_overrides=dict(latent_dim=16, embed_dim=16, beta=KL_BETA)),
     "mujoco-pendulum": dict(epochs=60, steps_per_epoch=400, batch_size=128, noise_std=0.01,
