@@ -154,11 +154,13 @@ class Session:
                 generation = self._generation
             try:
                 result = self._compute(job, generation)
+                # Record before showing: whatever a tab (or /api/sessions) has seen is in the .rrd,
+                # even if the server is stopped right after.
+                self._record(job.kind, result)
                 job.show(result)
                 with self._lock:
                     self.latencies.append((job.kind, time.perf_counter() - job.requested_at))
                     self.last_error = None
-                self._record(job.kind, result)
             except Cancelled as exc:
                 try:
                     job.show(exc)  # the view says the episode was abandoned
