@@ -63,7 +63,6 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from vcnode.systems.base import System
 from vcnode.systems.pendulum import DT, MAX_SPEED, MAX_TORQUE, Pendulum
 
 #: the MJCF file, beside the code in the repository's ``assets/`` folder
@@ -279,26 +278,18 @@ class MujocoPendulumSim:
             self._renderer = None
 
 
-class MujocoPendulum(System):
-    """Batched MuJoCo pendulum with per-instance g, m, l (see the module docstring)."""
+class MujocoPendulum(Pendulum):
+    """Batched MuJoCo pendulum with per-instance g, m, l (see the module docstring).
+
+    State, observation, action limits, parameters and start states are those of
+    :class:`~vcnode.systems.pendulum.Pendulum`; only ``step`` runs MuJoCo."""
 
     name = "mujoco-pendulum"
-    dt = DT
-    param_names = PARAM_NAMES
-    nominal = np.array([10.0, 1.0, 1.0])
-    state_dim = 2
-    obs_dim = 3
-    action_dim = 1
-    action_low = np.array([-MAX_TORQUE])
-    action_high = np.array([MAX_TORQUE])
 
     def __init__(self, mode: str = "compatible") -> None:
         _check_mode(mode)
         self.mode = mode
         self._sim = MujocoPendulumSim(mode=mode)
-
-    def initial_state(self, rng: np.random.Generator, n: int, mode: str = "gym") -> np.ndarray:
-        return Pendulum().initial_state(rng, n, mode)
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
         """Advance E instances by 0.05 s: state (E, 2), action (E, 1) in N·m, params (E, 3)."""
@@ -319,9 +310,6 @@ class MujocoPendulum(System):
             sim._advance(torque)
             out[i] = qpos[0], qvel[0]
         return out
-
-    def observe(self, state: np.ndarray) -> np.ndarray:
-        return np.stack([np.cos(state[:, 0]), np.sin(state[:, 0]), state[:, 1]], axis=1)
 
 
 def register_env() -> str:
