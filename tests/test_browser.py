@@ -10,15 +10,11 @@ recordings are listed while open and complete after SIGTERM.
 
 from __future__ import annotations
 
-import json
-import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
 import urllib.request
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,45 +22,14 @@ import numpy as np
 import pytest
 from PIL import Image
 from playwright.sync_api import sync_playwright
+from serve_process import get_json, start_serve, wait_for
 
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run"]
-VCNODE_APP = shutil.which("vcnode-app") or str(Path(sys.executable).with_name("vcnode-app"))
-
-
-def _get(url: str) -> Any:
-    with urllib.request.urlopen(url, timeout=10) as r:
-        return json.load(r)
-
-
-def _wait(what: str, check: Callable[[], Any], timeout: float = 60.0) -> Any:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.25)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     recordings = tmp_path_factory.mktemp("recordings")
-    env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_ANALYTICS": "0"}
-    proc = subprocess.Popen([VCNODE_APP, "serve", "--port", "0", "--viser-port", "0", "--recordings", str(recordings)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    assert proc.stdout is not None
-    url, lines, deadline = None, [], time.time() + 120
-    while url is None and time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if line.startswith("vcnode explorer: http://"):
-            url = line.split()[2].rstrip("/")
-    if url is None:
-        proc.kill()
-        raise AssertionError("server did not start:\n" + "".join(lines) + (proc.stderr.read() if proc.stderr else ""))
+    proc, url, _ = start_serve(recordings)
     info = {"url": url, "proc": proc, "recordings": recordings}
     yield info
     if proc.poll() is None:
@@ -73,7 +38,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
 
 
 def _sessions(url: str) -> list[dict[str, Any]]:
-    return _get(f"{url}/api/sessions")
+    return get_json(f"{url}/api/sessions")
 
 
 def _blankness(path: Path) -> tuple[float, int]:
@@ -94,7 +59,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             page = ctx.new_page()
             page.goto(url + "/")
             assert "explorer" in page.title() and page.locator("iframe#viser").count() == 1
-            first = _wait("the viser client to connect and identify",
+            first = wait_for("the viser client to connect and identify",
                           lambda: [s for s in _sessions(url) if s["identify_count"] >= 1])[0]
             before = first["identify"]
             assert first["params"]["g"] == pytest.approx(10.0) and before["g"] == pytest.approx(10.0)
@@ -110,7 +75,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
                 ident = s.get("identify", {})
                 return s if abs(ident.get("g", 0.0) - 10.3) < 1e-6 and not s["busy"] else None
 
-            after = _wait("the identification for g = 10.3", moved)
+            after = wait_for("the identification for g = 10.3", moved)
             assert after["params"]["g"] == pytest.approx(10.3)
             ident = after["identify"]
             assert ident["eigenvalues"] != before["eigenvalues"]
@@ -120,7 +85,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             # the page lists this tab's recording (open, still being written)
             page.click("#refresh-recordings")
             page.wait_for_selector("#recordings a", timeout=10_000)
-            listed = _get(f"{url}/api/recordings")["recordings"]
+            listed = get_json(f"{url}/api/recordings")["recordings"]
             assert any(r["active"] for r in listed)
             href = page.locator("#recordings a").first.get_attribute("href")
             with urllib.request.urlopen(url + href, timeout=10) as r:  # the download link works
@@ -138,7 +103,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             # a second tab has its own session and state
             page2 = ctx.new_page()
             page2.goto(url + "/")
-            second = _wait("the second tab", lambda: [s for s in _sessions(url)
+            second = wait_for("the second tab", lambda: [s for s in _sessions(url)
                                                       if s["id"] != first["id"] and s["identify_count"] >= 1])[0]
             assert second["params"]["g"] == pytest.approx(10.0)
             mine = next(s for s in _sessions(url) if s["id"] == first["id"])
@@ -148,7 +113,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             mpc_button = viser.locator("button", has_text="Run MPC")
             mpc_button.focus()
             mpc_button.press("Enter")
-            done = _wait("the MPC episode", lambda: next(
+            done = wait_for("the MPC episode", lambda: next(
                 (s for s in _sessions(url) if s["id"] == first["id"] and s["mpc_count"] >= 1), None), timeout=90)
             assert done["mpc"]["steps"] == 200 and done["mpc"]["g"] == pytest.approx(10.3)
             time.sleep(2.0)  # playback: plan and trail in the scene

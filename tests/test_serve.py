@@ -3,12 +3,8 @@ SIGTERM a clean shutdown (recordings flushed)."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import signal
 import socket
-import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -16,15 +12,7 @@ from pathlib import Path
 import pytest
 
 from app.ports import PortInUseError, bind_listening_socket, reserve_port
-
-VCNODE_APP = shutil.which("vcnode-app") or str(Path(sys.executable).with_name("vcnode-app"))
-
-
-def _serve(*args: str, **kwargs) -> subprocess.Popen:
-    env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_ANALYTICS": "0"}
-    return subprocess.Popen([VCNODE_APP, "serve", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, **kwargs)
-
+from serve_process import serve_popen
 
 def _listening() -> socket.socket:
     sock = socket.socket()
@@ -48,7 +36,7 @@ def test_taken_port_is_a_clear_error(which: str) -> None:
     with _listening() as taken:
         port = str(taken.getsockname()[1])
         other = "--viser-port" if which == "--port" else "--port"
-        proc = _serve(which, port, other, "0", "--no-recordings")
+        proc = serve_popen(which, port, other, "0", "--no-recordings")
         out, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, (out, err)
     assert f"error: port {port} on 127.0.0.1 is already in use" in err
@@ -56,14 +44,14 @@ def test_taken_port_is_a_clear_error(which: str) -> None:
 
 
 def test_missing_model_is_a_clear_error(tmp_path: Path) -> None:
-    proc = _serve("--model", str(tmp_path / "nope"), "--port", "0", "--viser-port", "0", "--no-recordings")
+    proc = serve_popen("--model", str(tmp_path / "nope"), "--port", "0", "--viser-port", "0", "--no-recordings")
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "cannot load the model" in err and "Traceback" not in err
 
 
 def test_free_ports_url_and_clean_sigterm(tmp_path: Path) -> None:
     recordings = tmp_path / "rec"
-    proc = _serve("--port", "0", "--viser-port", "0", "--recordings", str(recordings))
+    proc = serve_popen("--port", "0", "--viser-port", "0", "--recordings", str(recordings))
     url = None
     lines: list[str] = []
     deadline = time.time() + 90

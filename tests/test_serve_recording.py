@@ -11,15 +11,9 @@ showed) and passes ``rerun rrd verify``.
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
 import signal
 import subprocess
-import sys
 import threading
-import time
-import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,26 +28,12 @@ from viser._messages import GuiUpdateMessage, ViewerCameraMessage
 from websockets.sync.client import ClientConnection, connect
 
 from vcnode.recording import layout as L
+from serve_process import get_json, start_serve, wait_for
+
 from vcnode.recording.viewer import private_env, rerun_binary
 
-VCNODE_APP = shutil.which("vcnode-app") or str(Path(sys.executable).with_name("vcnode-app"))
 G_SLIDER_LABEL = "g (m/s²)"
 NEW_G = 11.3
-
-
-def _get(url: str) -> Any:
-    with urllib.request.urlopen(url, timeout=10) as r:
-        return json.load(r)
-
-
-def _wait(what: str, check: Callable[[], Any], timeout: float = 90.0) -> Any:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _server_messages(frame: bytes) -> list[dict[str, Any]]:
@@ -103,31 +83,9 @@ class ViserClient:
         self._reader.join(timeout=5)
 
 
-def _start(recordings: Path) -> tuple[subprocess.Popen, str, int]:
-    env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_ANALYTICS": "0"}
-    proc = subprocess.Popen([VCNODE_APP, "serve", "--port", "0", "--viser-port", "0", "--recordings", str(recordings)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    assert proc.stdout is not None
-    url, viser_port, lines, deadline = None, None, [], time.time() + 120
-    while url is None and time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if line.startswith("port 0: using free viser port"):
-            viser_port = int(line.split()[-1])
-        if line.startswith("vcnode explorer: http://"):
-            url = line.split()[2].rstrip("/")
-            viser_port = int(line.split("viser GUI on port ")[1].split(";")[0])
-    if url is None or viser_port is None:
-        proc.kill()
-        raise AssertionError("server did not start:\n" + "".join(lines) + (proc.stderr.read() if proc.stderr else ""))
-    return proc, url, viser_port
-
-
 def _settled(url: str, check: Callable[[dict[str, Any]], bool]) -> dict[str, Any] | None:
     """The one session once it is idle (its last result recorded) and ``check`` holds."""
-    sessions = _get(f"{url}/api/sessions")
+    sessions = get_json(f"{url}/api/sessions")
     if len(sessions) == 1 and not sessions[0]["busy"] and "identify" in sessions[0] and check(sessions[0]):
         return sessions[0]
     return None
@@ -136,17 +94,17 @@ def _settled(url: str, check: Callable[[dict[str, Any]], bool]) -> dict[str, Any
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_tabs_recording_is_complete_after_the_signal(tmp_path: Path, signum: signal.Signals) -> None:
     recordings = tmp_path / "recordings"
-    proc, url, viser_port = _start(recordings)
+    proc, url, viser_port = start_serve(recordings)
     client = None
     try:
         client = ViserClient(viser_port)
         # the tab identifies on connect, with the nominal pendulum
-        first = _wait("the identification on connect", lambda: _settled(url, lambda s: s["identify_count"] >= 1))
+        first = wait_for("the identification on connect", lambda: _settled(url, lambda s: s["identify_count"] >= 1))
         g0 = first["identify"]["g"]
         assert g0 == pytest.approx(10.0)
-        uuid = _wait("the g slider", lambda: client.slider(G_SLIDER_LABEL))
+        uuid = wait_for("the g slider", lambda: client.slider(G_SLIDER_LABEL))
         client.send(GuiUpdateMessage(uuid=uuid, updates={"value": NEW_G}))
-        shown = _wait("the identification after moving g",
+        shown = wait_for("the identification after moving g",
                       lambda: _settled(url, lambda s: s["identify"]["g"] == pytest.approx(NEW_G)))
         assert shown["identify_count"] >= 2 and shown["last_error"] is None
         proc.send_signal(signum)
