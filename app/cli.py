@@ -18,6 +18,7 @@ if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os
 #: modules under ``app.commands`` that register subcommands, in help order
 COMMANDS: tuple[str, ...] = (
     "generate",
+    "collect",
     "train",
     "evaluate",
     "record",

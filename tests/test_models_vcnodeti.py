@@ -197,3 +197,27 @@ def test_predict_rollout_matches_solver_module():
     mean = m.posterior(x[:, :30], u[:, :30])[0]
     z = rollout(m.system(mean), m.encode(x[:, 30]), u[:, 30:40], "rk4")
     assert torch.allclose(m.predict(x[:, :30], u[:, :30], x[:, 30], u[:, 30:40], solver="rk4")[0], m.decode(z))
+
+
+def test_opt_in_spiral_options_no_offset_and_standardised_context():
+    """``latent_offset=False`` removes the o head (o ≡ 0 for every window); ``context_standardize``
+    feeds the LSTM the window shifted and scaled too, which leaves q(d) unchanged when the
+    whole context is shifted and scaled in latent space (the standardised half is invariant)."""
+    x, u = windows(4)
+    plain = make_model()
+    no_offset = make_model(latent_offset=False)
+    assert no_offset.heads.o is None and plain.heads.o is not None
+    ident = no_offset.identify(x[:, :30], u[:, :30])
+    assert torch.count_nonzero(ident.o) == 0 and torch.count_nonzero(ident.o_d) == 0
+    std = make_model(context_standardize=True)
+    nz = std.config.latent_dim
+    z = torch.randn(4, 30, nz, generator=torch.Generator().manual_seed(3))
+    u_ctx = u[:, :30]
+    from vcnode.models.vcnodeti import standardize_context
+
+    moved = 2.5 * z + 0.7
+    torch.testing.assert_close(standardize_context(moved), standardize_context(z), atol=1e-4, rtol=1e-4)
+    # the LSTM sees [z, standardised z, u]: its input is wider by nz
+    assert std.dynamics_encoder.lstm.input_size == plain.dynamics_encoder.lstm.input_size + nz
+    mean, logvar = std._posterior_from_latents(z, u_ctx)
+    assert mean.shape == (4, std.config.embed_dim) and torch.all(torch.isfinite(logvar))

@@ -1,7 +1,8 @@
 """``vcnode-app train``: train a model on a generated dataset, with best/last checkpoints.
 
 Example: ``vcnode-app train --system pendulum --model vcnodeti --data data/pendulum.npz
---out runs/pendulum --minutes 40``; continue with ``--resume`` (same ``--out``). ``--data``
+--out runs/pendulum --minutes 40``; continue with ``--resume`` (same ``--out``); fine-tune a checkpoint on more data with
+``--init-from DIR``. ``--data``
 may be given several times (files of the same system and episode length). Writes
 ``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
 ``last/`` also holds the optimiser state). Bad arguments print one ``error: ...`` line and
@@ -15,6 +16,10 @@ import sys
 from typing import List, Optional
 
 import typer
+
+
+#: peak learning rate of a fine-tune (``--init-from``) unless ``--lr`` is given
+FINE_TUNE_LR = 3e-4
 
 
 def register(cli: typer.Typer) -> None:
@@ -34,6 +39,8 @@ def register(cli: typer.Typer) -> None:
         lr: Optional[float] = typer.Option(None, help="Peak learning rate [default: 1e-3]."),
         latent_dim: Optional[int] = typer.Option(None, help="Latent size nz [default: per system]."),
         threads: int = typer.Option(1, help="torch threads (1 is fastest on a loaded 2-core machine)."),
+        init_from: Optional[str] = typer.Option(None, "--init-from", help="Fine-tune the checkpoint in this directory "
+                                                "(same kind; its normalisation; lr 3e-4 and no teacher forcing unless set)."),
         resume: bool = typer.Option(False, "--resume", help="Continue from OUT/last/ (its settings; --epochs/--minutes extend)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a tqdm progress bar."),
     ) -> None:
@@ -68,6 +75,13 @@ def register(cli: typer.Typer) -> None:
                          batch_size=batch_size, lr=lr, threads=threads)
         if latent_dim is not None:
             overrides["model_overrides"] = dict(latent_dim=latent_dim)
+        if init_from is not None:
+            if resume:
+                fail("--init-from starts a new run; --resume continues one: give only one of them")
+            if latent_dim is not None:
+                fail("--init-from keeps the checkpoint's architecture; drop --latent-dim")
+            # a fine-tune starts from a model that already predicts on its own
+            overrides.update(init_from=init_from, lr=FINE_TUNE_LR if lr is None else lr, tf_start=0.0)
         config = default_config(system, model, **overrides)
         try:
             config.validate()

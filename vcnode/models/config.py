@@ -57,6 +57,18 @@ class VCNODETIConfig:
     latent_weight: float = 0.0
     """Weight of MSE(predicted z_t, enc(x_t)) on the rolled-out steps (0 = off); enc(x_t) is
     detached, so this pulls predicted latents onto the encodings (what latent MPC assumes)."""
+    context_standardize: bool = False
+    """If true, the dynamics encoder also sees the context latents standardised per window:
+    ``(z_t − mean_t z) / rms_t |z − mean z|`` (one scalar scale per window, so the shape of the
+    trajectory and its timing, which determine Δ, are kept), beside the raw ``z_t``. For data whose
+    windows move little in normalised units (the spiral: ~0.002 per step) the raw latents barely
+    change the LSTM's output and the posterior collapses. False = the paper's input (z_t, u_t)."""
+    latent_offset: bool = True
+    """If false, the offset head is left out and ``o ≡ 0``: ``dz/dt = F z + G u``, whose equilibrium
+    for u = 0 is z = 0, where the encoder has to put the data's equilibrium. Right for systems whose
+    equilibrium is the same for every instance (the spiral: x = 0); with a free offset the random
+    initial heads put each window's equilibrium elsewhere and training settled on a fast decay
+    (|λ_d| ≈ 0.7) instead of the rotation. True = the paper's heads (Δ, B, o)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict of every field."""

@@ -106,24 +106,26 @@ class LatentHeads(nn.Module):
     ``forward(d (..., embed_dim)) -> (delta (..., nz, nz), b (..., nz, du), o (..., nz))``.
     With ``rank_one`` the Δ head predicts r, v ∈ R^nz and Δ = r vᵀ. ``action_dim`` may be 0.
     The Δ head starts with weights of scale ``delta_init_scale`` and zero bias (A ≈ I).
+    With ``offset=False`` there is no o head and ``o ≡ 0`` (the equilibrium for u = 0 is z = 0).
     """
 
     def __init__(
         self, embed_dim: int, latent_dim: int, action_dim: int, rank_one: bool = False,
-        delta_init_scale: float = 0.01,
+        delta_init_scale: float = 0.01, offset: bool = True,
     ) -> None:
         super().__init__()
         self.latent_dim, self.action_dim, self.rank_one = latent_dim, action_dim, rank_one
         n_delta = 2 * latent_dim if rank_one else latent_dim * latent_dim
         self.delta = nn.Linear(embed_dim, n_delta)
         self.b = nn.Linear(embed_dim, latent_dim * action_dim) if action_dim > 0 else None
-        self.o = nn.Linear(embed_dim, latent_dim)
+        self.o = nn.Linear(embed_dim, latent_dim) if offset else None
         with torch.no_grad():
             scale = delta_init_scale if not rank_one else delta_init_scale ** 0.5
             self.delta.weight.normal_(0.0, scale / embed_dim ** 0.5)
             self.delta.bias.zero_()
-            self.o.weight.mul_(0.1)
-            self.o.bias.zero_()
+            if self.o is not None:
+                self.o.weight.mul_(0.1)
+                self.o.bias.zero_()
 
     def forward(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         lead, nz, du = d.shape[:-1], self.latent_dim, self.action_dim
@@ -134,4 +136,5 @@ class LatentHeads(nn.Module):
         else:
             delta = raw.reshape(*lead, nz, nz)
         b = self.b(d).reshape(*lead, nz, du) if self.b is not None else d.new_zeros(*lead, nz, 0)
-        return delta, b, self.o(d)
+        o = self.o(d) if self.o is not None else d.new_zeros(*lead, nz)
+        return delta, b, o

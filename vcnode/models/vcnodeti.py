@@ -4,6 +4,7 @@ Pipeline (normalised units; N context pairs, H future controls)::
 
     z_1..z_N      = φ_enc(x_1..x_N)                       MLP dx -> nz (4 × 128, ReLU)
     μ_d, logσ²_d  = BiLSTM((z, u)_1..N)                   2 layers, 32 per direction
+                                                          (context_standardize: also std(z)_1..N)
     d             ~ N(μ_d, σ²_d)                          reparameterised; prior N(0, I)
     d             = φ_dynamics(d)                         optional MLP (4 × 128)
     Δ, B, o       = heads(d)                              Δ full or rank one r vᵀ
@@ -34,6 +35,15 @@ from vcnode.models.rollout_loss import latent_rollout_loss
 from vcnode.models.solvers import rollout
 
 
+def standardize_context(z: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+    """Context latents ``z (B, N, nz)`` centred on their window mean and divided by one scalar per
+    window, the RMS distance from that mean (``sqrt(ms + eps²)``): ``(B, N, nz)``, RMS ≈ 1.
+    A linear system's Δ is unchanged by such a shift and isotropic scaling of its trajectory."""
+    centred = z - z.mean(dim=1, keepdim=True)
+    scale = torch.sqrt((centred ** 2).sum(dim=-1).mean(dim=1) + eps ** 2)  # (B,)
+    return centred / scale[:, None, None]
+
+
 class VCNODETI(Model):
     """Variational controlled neural ODE, time-invariant (see the module docstring).
 
@@ -54,9 +64,11 @@ class VCNODETI(Model):
         c = config
         self.encoder = MLP(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
         self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)
-        self.dynamics_encoder = DynamicsEncoder(c.latent_dim + c.action_dim, c.embed_dim, c.lstm_hidden, c.lstm_layers)
+        context_dim = (2 if c.context_standardize else 1) * c.latent_dim + c.action_dim
+        self.dynamics_encoder = DynamicsEncoder(context_dim, c.embed_dim, c.lstm_hidden, c.lstm_layers)
         self.phi_dynamics = MLP(c.embed_dim, c.embed_dim, c.hidden, c.hidden_layers) if c.phi_dynamics else nn.Identity()
-        self.heads = LatentHeads(c.embed_dim, c.latent_dim, c.action_dim, c.rank_one, c.delta_init_scale)
+        self.heads = LatentHeads(c.embed_dim, c.latent_dim, c.action_dim, c.rank_one, c.delta_init_scale,
+                                 offset=c.latent_offset)
 
     # --- parts -----------------------------------------------------------------------------
     def encode(self, x: torch.Tensor) -> torch.Tensor:
@@ -73,6 +85,8 @@ class VCNODETI(Model):
         return self._posterior_from_latents(self.encoder(x_ctx), u_ctx)
 
     def _posterior_from_latents(self, z_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.config.context_standardize:
+            z_ctx = torch.cat([z_ctx, standardize_context(z_ctx)], dim=-1)
         return self.dynamics_encoder(torch.cat([z_ctx, u_ctx], dim=-1))
 
     def system(self, d: torch.Tensor) -> LatentSystem:

@@ -74,6 +74,11 @@ class TrainConfig:
     model_overrides: dict[str, Any] = field(default_factory=dict)
     """Fields of the model's config dataclass to set (e.g. ``latent_dim``); obs_dim, action_dim
     and dt always come from the data."""
+    init_from: str | None = None
+    """Fine-tune: start from the weights of this checkpoint directory (same model kind) and
+    normalise the data with *its* statistics, so the result stays interchangeable with it
+    (``model_overrides`` are then ignored: the architecture is the checkpoint's). None = a fresh
+    model."""
 
     @property
     def total_steps(self) -> int:
@@ -131,14 +136,21 @@ _SYSTEM_DEFAULTS: dict[str, dict[str, Any]] = {
     # 2-D linear spirals: a 2-D latent keeps the identified pair comparable with eig(W).
     # Teacher forcing 0.5 let the posterior collapse on the spiral (one fixed A for every W, KL
     # 0.01, run of 14:23): short forced rollouts never need W. Less forcing and a KL ramp.
-    "spiral": dict(epochs=30, steps_per_epoch=200, batch_size=128, noise_std=0.003, tf_start=0.2, tf_decay=0.3,
+    # The min-max range is set by a few very eccentric spirals (|x1| up to 12), so a window moves
+    # only ~0.002 normalised units per step: input noise 0.003 hid the motion (now 0.0003), and the
+    # raw latents barely moved the LSTM, whose posterior gave one A for every W (context_standardize
+    # also feeds it the window centred and scaled to unit RMS). With a free offset head the random
+    # initial heads put each window's equilibrium elsewhere and training settled on a fast decay
+    # (|λ_d| ≈ 0.7) in place of the rotation; every spiral's equilibrium is x = 0, so
+    # latent_offset=False (o ≡ 0, the encoder maps x = 0 to z = 0). Δ head at the paper's 0.01 (0.3
+    # made the first rollouts explode). An affine encoder/decoder (hidden_layers=0) never fitted the
+    # autoencoder in 6,000 steps (the data fill ~6 % of [0, 1]²) and kept one A for all; the paper's
+    # 4 × 128 MLPs fit it in ~500 steps, the posterior opens up after ~1,300 (run of 16:35, shipped:
+    # frequency of log(λ_d)/dt vs eig(W) correlation 0.94, median relative error 13 %).
+    "spiral": dict(epochs=40, steps_per_epoch=200, batch_size=128, noise_std=0.0003, tf_start=0.2, tf_decay=0.3,
                    kl_warmup=0.3,
-                   # The paper's defaults (φ_dynamics MLP, Δ head at 0.01) kept the posterior at the
-                   # prior (KL 0.04 after 1,600 steps, one A for every W). Without φ_dynamics and with
-                   # the Δ head at scale 0.3, d is used (KL ~20) and 30-step predictions beat the hold.
-                   # (Affine encoder/decoder, hidden_layers=0, got stuck at the hold prediction.)
                    model_overrides=dict(latent_dim=2, embed_dim=8, beta=KL_BETA, phi_dynamics=False,
-                                        delta_init_scale=0.3)),
+                                        delta_init_scale=0.01, context_standardize=True, latent_offset=False)),
     "pendulum": dict(epochs=60, steps_per_epoch=400, batch_size=128, noise_std=0.01,
                      model_overrides=dict(latent_dim=16, embed_dim=16, beta=KL_BETA)),
     "mujoco-pendulum": dict(epochs=60, steps_per_epoch=400, batch_size=128, noise_std=0.01,

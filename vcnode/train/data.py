@@ -97,8 +97,11 @@ def load_training_data(
     val_fraction: float = 0.2,
     seed: int = 0,
     system: str | None = None,
+    x_norm: MinMaxNormalizer | None = None,
 ) -> TrainData:
-    """Load, concatenate, split by instance and normalise (see the module docstring).
+    """Load, concatenate, split by instance and normalise (see the module docstring); with
+    ``x_norm`` the observations use those statistics instead of the training instances' own
+    (fine-tuning a checkpoint keeps its normalisation).
 
     Raises :class:`DatasetError` (one readable message) for unreadable files, mismatched files,
     a ``system`` other than the data's, episodes shorter than a window, or too few episodes."""
@@ -121,7 +124,11 @@ def load_training_data(
                            f"(val_fraction {val_fraction}); generate more episodes")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
         raise DatasetError(f"{', '.join(paths)}: the data holds NaN or infinite values")
-    x_norm = MinMaxNormalizer.fit(x[train_idx])
+    if x_norm is None:
+        x_norm = MinMaxNormalizer.fit(x[train_idx])
+    elif x_norm.min.shape[-1] != x.shape[-1]:
+        raise DatasetError(f"the data has {x.shape[-1]} observation features, the given normalisation "
+                           f"{x_norm.min.shape[-1]}")
     u_norm = action_normalizer(first.system, u.shape[-1])
 
     def tensor(a: np.ndarray) -> torch.Tensor:

@@ -132,8 +132,11 @@ def build_model(config: TrainConfig, data: TrainData) -> Model:
 
 
 def generate_command(source: dict[str, Any]) -> str:
-    """The ``vcnode-app generate`` command that reproduces a dataset file (from its config)."""
+    """The command that reproduces a dataset file, from its config: the recorded ``command``
+    of a collected file (``vcnode-app collect``), else the ``vcnode-app generate`` call."""
     c = source.get("config") or {}
+    if c.get("command"):
+        return str(c["command"])
     parts = ["vcnode-app", "generate", str(c.get("system", "?")), "--episodes", str(c.get("episodes")),
              "--steps", str(c.get("steps")), "--seed", str(c.get("seed")), "--actions", str(c.get("actions")),
              "--start", str(c.get("start"))]
@@ -195,6 +198,41 @@ class _StopFlag:
             signal.signal(sig, old)
 
 
+def _init_checkpoint(config: TrainConfig) -> tuple[Model, Any]:
+    """The model and observation normaliser of ``config.init_from`` (fine-tuning); raises
+    ``TrainError`` when it is of another kind or another system."""
+    from vcnode.models.checkpoint import normalizers_from_dict
+
+    loaded = load_checkpoint(config.init_from)
+    kind_cls = MODEL_KINDS[resolve_kind(config.model)][1]
+    if type(loaded.model) is not kind_cls:
+        raise TrainError(f"--init-from {config.init_from} holds a {type(loaded.model).__name__}, not {config.model!r}")
+    if loaded.system not in (None, config.system):
+        raise TrainError(f"--init-from {config.init_from} was trained on {loaded.system!r}, not {config.system!r}")
+    cfg = loaded.model.config
+    x_norm, _ = normalizers_from_dict(loaded.normalizer, int(cfg.obs_dim), int(cfg.action_dim))
+    return loaded.model, x_norm
+
+
+def _init_record(path: str | None) -> dict[str, Any] | None:
+    """What a fine-tuned card says about its starting checkpoint: path, weights hash and
+    that checkpoint's own training (steps, seconds) and commands."""
+    if not path:
+        return None
+    import hashlib
+    import json
+
+    d = Path(path)
+    record: dict[str, Any] = dict(path=str(d), weights_sha256=hashlib.sha256((d / "weights.safetensors").read_bytes()).hexdigest())
+    card_path = d / "card.json"
+    if card_path.is_file():
+        card = json.loads(card_path.read_text())
+        t = card.get("training", {})
+        record.update(steps=t.get("total_steps", t.get("steps")), time_s=t.get("total_time_s", t.get("time_s")),
+                      commands=card.get("commands"))
+    return record
+
+
 def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: str, command: str | None,
           metrics: dict[str, float]) -> dict[str, Any]:
     return dict(
@@ -206,6 +244,7 @@ def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: s
                   steps_per_episode=int(data.x_train.shape[1]), dt=data.dt,
                   normalisation="min-max per feature on the training instances; actions by the control limits"),
         train_config=config.to_dict(),
+        init_from=_init_record(config.init_from),
         training=dict(steps=state.step, epochs=state.epoch, time_s=round(state.elapsed_s, 1), stopped_by=stopped_by,
                       machine=f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
                       threads=torch.get_num_threads(), torch=torch.__version__),
@@ -259,7 +298,9 @@ def train(
     torch.set_num_threads(max(1, min(2, config.threads)))
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
-    data = load_training_data(data_paths, config.val_fraction, config.seed, system=config.system)
+    base = _init_checkpoint(config) if saved is None and config.init_from else None
+    data = load_training_data(data_paths, config.val_fraction, config.seed, system=config.system,
+                              x_norm=None if base is None else base[1])
     x_val, u_val, inst_val = fixed_windows(data.x_val, data.u_val, config.val_windows, config.seed)
     p_val = data.p_val[inst_val]
     batch_gen = torch.Generator().manual_seed(config.seed)
@@ -271,6 +312,9 @@ def train(
         if type(model) is not MODEL_KINDS[resolve_kind(config.model)][1]:
             raise TrainError(f"{last_dir} holds a {type(model).__name__}, not {config.model!r}")
         state = TrainState.from_dict(saved["state"])
+    elif base is not None:
+        model = base[0]
+        state = TrainState()
     else:
         model = build_model(config, data)
         state = TrainState()

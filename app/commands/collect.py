@@ -1,0 +1,52 @@
+"""``vcnode-app collect --model DIR --out FILE.npz``: on-policy data from the learned MPC.
+
+Example: ``vcnode-app collect --model assets/models/mujoco-pendulum-vcnodeti --episodes 4000
+--steps 300 --seed 30 --start mixed --noise 0,1 --out data/mujoco-pendulum-mpc.npz``, then
+fine-tune on it together with the generated files: ``vcnode-app train ... --data
+data/mujoco-pendulum-gym.npz --data data/mujoco-pendulum-mpc.npz --init-from DIR``.
+See :mod:`vcnode.mpc.collect`. Bad arguments print one ``error: ...`` line and exit 1
+without touching ``--out``.
+"""
+
+from __future__ import annotations
+
+import typer
+
+
+def register(cli: typer.Typer) -> None:
+    """Add the ``collect`` subcommand to ``cli``."""
+
+    @cli.command("collect")
+    def collect(
+        model: str = typer.Option(..., "--model", help="Checkpoint directory of the controlling model."),
+        out: str = typer.Option(..., "--out", "-o", help="Output .npz file."),
+        system: str = typer.Option("mujoco-pendulum", help="Simulated system (dataset label): mujoco-pendulum or pendulum."),
+        episodes: int = typer.Option(2000, help="Episodes, one randomised instance each."),
+        steps: int = typer.Option(300, help="Observations per episode (as the generated files)."),
+        seed: int = typer.Option(0, help="Root seed of every random draw."),
+        start: str = typer.Option("mixed", help="Start states: gym, down or mixed (half each)."),
+        noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m)."),
+        workers: int = typer.Option(2, help="Worker processes."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    ) -> None:
+        """Run the learned latent MPC with exploration noise on randomised instances and save the episodes."""
+        from vcnode.data.generate import DatasetError, check_writable, save_dataset
+        from vcnode.mpc.collect import CollectConfig, collect_dataset
+
+        def fail(message: str) -> None:
+            typer.echo(f"error: {message}", err=True)
+            raise typer.Exit(code=1)
+
+        try:
+            low, high = (float(v) for v in noise.split(","))
+        except ValueError:
+            fail(f"--noise must be LOW,HIGH (two numbers), got {noise!r}")
+        try:
+            path = check_writable(out)
+            cfg = CollectConfig(model=model, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
+                                noise_low=low, noise_high=high, workers=workers)
+            ds = collect_dataset(cfg, out=out, progress=progress)
+            save_dataset(ds, path)
+        except DatasetError as exc:
+            fail(str(exc))
+        typer.echo(f"wrote {path}: {ds.n_episodes} episodes x {ds.n_steps} steps of {ds.system}")

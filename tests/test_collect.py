@@ -1,0 +1,78 @@
+"""On-policy collection: the learned MPC's episodes, saved as a dataset that replays exactly on
+the true simulator, reproducible from its seed, with exploration noise that changes them."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vcnode.data.generate import DatasetError, load_dataset
+from vcnode.mpc.collect import CollectConfig, collect_dataset
+from vcnode.systems import get_system
+from vcnode.train.loop import generate_command
+
+REPO = Path(__file__).resolve().parents[1]
+MODEL = str(REPO / "assets" / "models" / "mujoco-pendulum-vcnodeti")
+
+
+def small(**kw) -> CollectConfig:
+    base = dict(model=MODEL, episodes=6, steps=60, seed=5, chunk=3, workers=1)
+    base.update(kw)
+    return CollectConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def collected():
+    return collect_dataset(small(), progress=False)
+
+
+def test_episodes_replay_on_the_true_system(collected):
+    ds = collected
+    assert ds.x.shape == (6, 60, 3) and ds.u.shape == (6, 60, 1) and ds.state.shape == (6, 60, 2)
+    assert np.all(np.abs(ds.u) <= 2.0) and np.all(ds.u[:, -1] == 0.0)
+    system = get_system("mujoco-pendulum")
+    state = ds.state[:, 0]
+    for t in range(59):
+        state = system.step(state, ds.u[:, t], ds.params)
+        np.testing.assert_allclose(state, ds.state[:, t + 1], atol=1e-9)
+    np.testing.assert_allclose(ds.x, system.observe(ds.state.reshape(-1, 2)).reshape(6, 60, 3), atol=1e-12)
+    # parameters from the training distribution, starts from both sets
+    assert np.all((ds.params >= 0.4 * np.array([10.0, 1.0, 1.0])) & (ds.params <= 1.6 * np.array([10.0, 1.0, 1.0])))
+    assert ds.config["kind"] == "mpc-collect" and "vcnode-app collect" in ds.config["command"]
+    # a model card trained on it names this command, not a generate call
+    assert generate_command(dict(path="x.npz", config=ds.config)) == ds.config["command"]
+
+
+def test_same_seed_same_arrays_and_noise_changes_the_controls(collected):
+    again = collect_dataset(small(), progress=False)
+    np.testing.assert_array_equal(again.u, collected.u)
+    np.testing.assert_array_equal(again.x, collected.x)
+    quiet = collect_dataset(small(noise_low=0.0, noise_high=0.0), progress=False)
+    loud = collect_dataset(small(noise_low=1.0, noise_high=1.0), progress=False)
+    # same instances and excitation; only the controlled steps differ
+    np.testing.assert_array_equal(quiet.params, loud.params)
+    np.testing.assert_array_equal(quiet.u[:, :30], loud.u[:, :30])
+    assert np.abs(quiet.u[:, 30:-1] - loud.u[:, 30:-1]).mean() > 0.1
+
+
+def test_bad_settings_are_refused():
+    for kw, needle in ((dict(start="sideways"), "unknown start"), (dict(noise_low=2.0, noise_high=1.0), "noise_low"),
+                       (dict(steps=20), "excitation"), (dict(system="cartpole"), "pendulum")):
+        with pytest.raises(DatasetError, match=needle):
+            collect_dataset(small(**kw), progress=False)
+
+
+def test_cli_writes_a_loadable_file_and_fails_cleanly(tmp_path):
+    out = tmp_path / "c.npz"
+    cmd = [sys.executable, "-m", "app.cli", "collect", "--model", MODEL, "--episodes", "2", "--steps", "40",
+           "--workers", "1", "--no-progress", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert load_dataset(out).x.shape == (2, 40, 3)
+    bad = subprocess.run([*cmd[:-1], str(tmp_path / "d.npz"), "--noise", "x"], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 1 and "--noise" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "d.npz").exists()

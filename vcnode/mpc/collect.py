@@ -1,0 +1,191 @@
+"""On-policy data: run the learned latent MPC in closed loop, with exploration noise, and
+save the episodes as a training :class:`~vcnode.data.generate.Dataset`.
+
+Random and Perlin torques (``vcnode-app generate``) rarely visit what the controller does:
+pumping energy in a swing-up, balancing near upright, holding the torque saturated against
+gravity. A model trained only on them is least accurate exactly where MPC relies on it. The
+standard model-based-RL remedy (data aggregation, as in DAgger, PETS or MBPO) is to add
+episodes driven by the current controller and fine-tune on the union. Only the learned
+model and the true simulator take part; no reference controller is used.
+
+Per episode (``steps`` observations, as the generated files):
+
+- g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution);
+- start ``gym`` (θ ~ U(-π, π), θ̇ ~ U(-1, 1)), ``down`` (hanging at rest), or ``mixed``
+  (each episode one of the two with probability 1/2);
+- the first 30 actions are the closed loop's Perlin excitation
+  (:func:`vcnode.mpc.closed_loop.excitation_actions`), then the latent MPC of the given
+  model acts with torque ``clip(u_mpc + ε, ±2)``, where ``ε`` is Perlin noise in N·m
+  (:func:`vcnode.data.excitation.perlin_noise`) scaled per episode by a gain drawn from
+  ``U(noise[0], noise[1])``, so some episodes follow the controller closely and some are
+  pushed off it.
+
+Chunks of ``chunk`` episodes run in a pool of ``workers`` processes; chunk ``i`` draws from
+``SeedSequence(seed).spawn(n)[i]``, so the same config and model give the same arrays.
+The dataset's ``config`` records this :class:`CollectConfig`, the model's weights hash and
+the command that reproduces the file (``command``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing as mp
+import shlex
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vcnode.data.generate import Dataset, DatasetError
+
+STARTS = ("gym", "down", "mixed")
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Everything that determines a collected dataset (besides the model's weights)."""
+
+    #: checkpoint directory of the learned model that controls
+    model: str
+    #: simulated system and the dataset's label: ``mujoco-pendulum`` or ``pendulum``
+    system: str = "mujoco-pendulum"
+    episodes: int = 2000
+    #: observations per episode (steps - 1 applied actions; the last action is 0, never applied)
+    steps: int = 300
+    seed: int = 0
+    start: str = "mixed"
+    #: range of the per-episode exploration-noise gain, N·m
+    noise_low: float = 0.0
+    noise_high: float = 1.0
+    excitation_steps: int = 30
+    horizon: int = 24
+    chunk: int = 250
+    workers: int = 2
+
+    def validate(self) -> None:
+        """Raise :class:`DatasetError` for settings that cannot be collected."""
+        for name in ("episodes", "chunk", "workers"):
+            if int(getattr(self, name)) <= 0:
+                raise DatasetError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.steps <= self.excitation_steps + 1:
+            raise DatasetError(f"steps must exceed the {self.excitation_steps} excitation steps, got {self.steps}")
+        if self.seed < 0:
+            raise DatasetError(f"seed must be a non-negative integer, got {self.seed}")
+        if self.start not in STARTS:
+            raise DatasetError(f"unknown start {self.start!r}; choose one of {', '.join(STARTS)}")
+        if not 0.0 <= self.noise_low <= self.noise_high:
+            raise DatasetError(f"need 0 <= noise_low <= noise_high, got {self.noise_low}, {self.noise_high}")
+        if self.system not in ("pendulum", "mujoco-pendulum"):
+            raise DatasetError(f"collection runs the pendulum MPC; system must be pendulum or mujoco-pendulum, "
+                               f"got {self.system!r}")
+
+    def command(self, out: str) -> str:
+        """The ``vcnode-app collect`` command that reproduces this file."""
+        parts = ["vcnode-app", "collect", "--model", self.model, "--system", self.system,
+                 "--episodes", str(self.episodes), "--steps", str(self.steps), "--seed", str(self.seed),
+                 "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}", "--out", out]
+        return " ".join(shlex.quote(p) for p in parts)
+
+
+class NoisyController:
+    """Wraps a batch controller: its control plus ``noise[:, t]`` at the t-th call after
+    ``first`` (``noise (E, T, du)``, N·m); the closed loop clips to the torque limits."""
+
+    needs_history = True
+
+    def __init__(self, base: Any, noise: np.ndarray, first: int) -> None:
+        self.base, self.noise, self.first = base, noise, first
+        self.name = f"{base.name}+noise"
+        self.t = first
+
+    def reset(self, n: int | None = None) -> None:
+        self.base.reset(n)
+        self.t = self.first
+
+    def act_batch(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray):
+        u, info = self.base.act_batch(obs_history, u_history, obs)
+        u = np.asarray(u, dtype=np.float64) + self.noise[:, self.t]
+        self.t += 1
+        return u, info
+
+
+def weights_sha256(model_dir: str | Path) -> str:
+    """SHA-256 of the checkpoint's ``weights.safetensors`` (hex)."""
+    return hashlib.sha256((Path(model_dir) / "weights.safetensors").read_bytes()).hexdigest()
+
+
+def _chunk_task(task: dict) -> dict[str, np.ndarray]:
+    """Simulate one chunk; returns its arrays (state, obs, u, params)."""
+    import torch
+
+    from vcnode.data.excitation import perlin_noise
+    from vcnode.data.randomize import sample_params
+    from vcnode.models.predictor import Predictor
+    from vcnode.mpc.closed_loop import excitation_actions, run_batch
+    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+    from vcnode.systems import get_system
+
+    torch.set_num_threads(1)
+    cfg: CollectConfig = task["cfg"]
+    n = task["n"]
+    rng = np.random.default_rng(task["seed_seq"])
+    system = get_system(cfg.system)
+    params = sample_params(system, n, rng)
+    if cfg.start == "mixed":
+        down = rng.random(n) < 0.5
+        state0 = np.where(down[:, None], system.initial_state(rng, n, "down"), system.initial_state(rng, n, "gym"))
+    else:
+        state0 = system.initial_state(rng, n, cfg.start)
+    excitation = excitation_actions(int(rng.integers(2**31)), n, cfg.excitation_steps)
+    control_steps = cfg.steps - 1
+    gain = rng.uniform(cfg.noise_low, cfg.noise_high, size=(n, 1))
+    noise = (gain * perlin_noise(rng, n, control_steps))[:, :, None]  # (n, T, 1) N·m
+    mpc = LatentMPCController(Predictor.load(cfg.model),
+                              LatentMPCConfig(horizon=cfg.horizon, history=cfg.excitation_steps))
+    ep = run_batch(system, params, state0, NoisyController(mpc, noise, cfg.excitation_steps),
+                   steps=control_steps, excitation=excitation, history=cfg.excitation_steps)
+    u = np.concatenate([ep.u, np.zeros((n, 1, ep.u.shape[-1]))], axis=1)  # last action never applied
+    return dict(state=ep.state, x=ep.obs, u=u, params=params)
+
+
+def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool = True) -> Dataset:
+    """Run the collection (see the module docstring); ``out`` is only recorded in the
+    reproducing command. Raises :class:`DatasetError` for bad settings or a bad model."""
+    from tqdm import tqdm
+
+    from vcnode.models.checkpoint import CheckpointError, load_checkpoint
+    from vcnode.systems import get_system
+
+    cfg.validate()
+    try:
+        loaded = load_checkpoint(cfg.model)
+    except CheckpointError as exc:
+        raise DatasetError(str(exc)) from None
+    system = get_system(cfg.system)
+    if loaded.model.config.obs_dim != system.obs_dim or loaded.model.config.action_dim != system.action_dim:
+        raise DatasetError(f"{cfg.model} is not a pendulum model (obs {loaded.model.config.obs_dim}, "
+                           f"actions {loaded.model.config.action_dim})")
+    sizes = [min(cfg.chunk, cfg.episodes - lo) for lo in range(0, cfg.episodes, cfg.chunk)]
+    seeds = np.random.SeedSequence(cfg.seed).spawn(len(sizes))
+    tasks = [dict(cfg=cfg, n=n, seed_seq=s) for n, s in zip(sizes, seeds)]
+    results: list[dict[str, np.ndarray]] = []
+    with tqdm(total=cfg.episodes, desc="collect", unit="episode", disable=not progress) as bar:
+        if cfg.workers == 1 or len(tasks) == 1:
+            for t in tasks:
+                results.append(_chunk_task(t))
+                bar.update(t["n"])
+        else:
+            with mp.get_context("spawn").Pool(min(cfg.workers, len(tasks))) as pool:
+                for t, r in zip(tasks, pool.imap(_chunk_task, tasks)):
+                    results.append(r)
+                    bar.update(t["n"])
+    cat = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=weights_sha256(cfg.model),
+                  command=cfg.command(out or "OUT.npz"))
+    return Dataset(x=cat["x"], u=cat["u"], state=cat["state"], params=cat["params"],
+                   param_names=tuple(system.param_names), dt=float(system.dt), system=cfg.system,
+                   seed=cfg.seed, config=config)
+
+
+__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset", "weights_sha256"]
