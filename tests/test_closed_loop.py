@@ -2,10 +2,11 @@
 agree step for step; the learned latent MPC (shipped checkpoint) swings a nominal pendulum
 up from hanging down and holds it, on mujoco-pendulum and on Gymnasium's Pendulum-v1.
 
-The learned controller does not succeed from every excitation: with the shipped model a
-nominal pendulum hanging down was swung up and held (strict rule) after 5 of the 12
-excitation seeds 0–11 (measured 2026-12-13). The single-episode tests use seed 1, one of
-those; the batch test asserts the rate over all 12 seeds does not fall below 4 of 12."""
+The swing-up depends on the 30-step excitation the model identifies from. With the shipped
+model (on-policy fine-tuned) and the controller's defaults a nominal pendulum hanging down was
+swung up and held (strict rule) after all 12 excitation seeds 0–11; the previous model did
+so after 5 (7 with today's offset-free correction) (measured 2026-12-13). The single-episode
+tests use seed 1; the batch test asserts at least 10 of the 12 seeds succeed."""
 
 import gymnasium as gym
 import numpy as np
@@ -89,4 +90,4 @@ def test_learned_mpc_swing_up_rate_over_excitation_seeds(learned):
     n = len(exc)
     ep = run_batch(Pendulum(), np.repeat(NOMINAL, n, 0), np.repeat(DOWN, n, 0), learned, steps=200, excitation=exc)
     ok = success_strict(ep.theta, ep.state[..., 1])
-    assert ok.sum() >= 4, f"strict successes {ok.astype(int)}"
+    assert ok.sum() >= 10, f"strict successes {ok.astype(int)}"

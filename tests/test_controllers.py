@@ -119,3 +119,45 @@ def test_gauss_newton_latent_cost_equals_the_task_cost_at_its_linearisation_poin
     lifted = np.einsum("ki,kij,kj->k", d, Q[0], d)
     np.testing.assert_allclose(lifted, task, rtol=1e-3, atol=1e-4)
     assert np.all(np.linalg.eigvalsh(Q[0]) > -1e-9)  # positive semi-definite
+
+
+def test_offset_correction_recovers_a_constant_torque_bias():
+    """The input-disturbance estimate: if the observed latents follow the model with every torque
+    shifted by d = 0.3 N·m, the fitted bias is 0.3 and the correction is B_d·0.3; the latent
+    variant returns the mean residual itself."""
+    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+
+    pred = shipped_predictor()
+    system = Pendulum()
+    E = 2
+    ep = run_batch(system, system.nominal_params(E), system.initial_state(np.random.default_rng(3), E, "gym"),
+                   _Hold(), steps=30, excitation=None, history=0)
+    xh, uh, obs = ep.obs[:, :-1], ep.u, ep.obs[:, -1]
+    ident = pred.identify(xh, uh)
+    A, B = ident.A_d.astype(np.float64), ident.B_d.astype(np.float64)
+    k = 5
+    z = pred.encode(np.concatenate([xh[:, -k:], obs[:, None]], axis=1)).astype(np.float64)
+    drive = z[:, 1:] - np.einsum("eij,ekj->eki", A, z[:, :-1]) - np.einsum("eij,ekj->eki", B, uh[:, -k:])
+    o = drive.mean(axis=1) - 0.3 * B[:, :, 0]  # so the mean residual is B·0.3
+    ctrl = LatentMPCController(pred, LatentMPCConfig(offset_steps=k, offset_model="input"))
+    np.testing.assert_allclose(ctrl._offset_correction(xh, uh, obs, A, B, o), 0.3 * B[:, :, 0], rtol=1e-6, atol=1e-9)
+    latent = LatentMPCController(pred, LatentMPCConfig(offset_steps=k, offset_model="latent"))
+    np.testing.assert_allclose(latent._offset_correction(xh, uh, obs, A, B, o), 0.3 * B[:, :, 0], rtol=1e-6, atol=1e-9)
+    off = LatentMPCController(pred, LatentMPCConfig(offset_steps=0))
+    assert np.all(off._offset_correction(xh, uh, obs, A, B, o) == 0.0)
+    with pytest.raises(ValueError, match="offset_model"):
+        LatentMPCController(pred, LatentMPCConfig(offset_model="both"))
+
+
+class _Hold:
+    """A controller that applies a fixed gentle torque pattern (for making a trajectory)."""
+
+    name = "hold"
+    needs_history = False
+
+    def reset(self, n=None):
+        self.t = 0
+
+    def act_batch(self, obs_history, u_history, obs):
+        self.t += 1
+        return np.full((len(obs), 1), 0.5 * np.sin(0.3 * self.t)), {}

@@ -9,9 +9,15 @@ At every control step, for each instance:
    dynamics, and a model identified from it lets the loop lock into a self-consistent wrong
    fixed point. So when :func:`context_excitation` of an instance's window is below
    ``min_excitation`` the instance keeps the model from its last informative window (the
-   first window is always used). Optional **offset-free correction** (``offset_steps``,
-   off by default): the model's mean latent one-step residual over the last observed
-   transitions is added to ``o_d`` (a constant-disturbance estimate, as in offset-free MPC);
+   first window is always used). **Offset-free correction** near upright (``offset_steps``,
+   ``offset_model``, ``offset_min_cos``): a constant input disturbance ``d̂`` (one torque
+   bias per instance) is fitted by least squares to the model's latent one-step residuals
+   over the last 5 observed transitions and ``B_d d̂`` is added to ``o_d``, as in
+   offset-free MPC with an input-disturbance model. Without it a model whose upright
+   equilibrium is slightly off holds the pendulum still at an offset (~0.2 rad, torque
+   ~1 N·m) that it believes optimal; on 60 random instances it raised the strict success
+   from 5 % to 72 % with the CaDM-rule success unchanged (75 %). The full latent residual
+   (``offset_model="latent"``, nz numbers) is too free and broke the swing-up;
 2. **lift**: ``z_0 = encode(x_now)``. Default (``cost_mode="gauss_newton"``): the model
    rolls the warm plan (previous plan shifted) out from ``z_0``; along that latent
    trajectory the task cost ``θ² + 0.1 θ̇²`` of the *decoded* state is linearised
@@ -84,14 +90,20 @@ class LatentMPCConfig:
     #: from its last informative context (a still pendulum's window identifies nothing);
     #: 0 disables the gate
     min_excitation: float = 0.1
-    #: offset-free correction: the identified model's mean one-step residual in latent space
-    #: over the last this-many observed transitions is added to its offset o_d (0 disables;
-    #: off by default: on 32 randomised instances it lowered the success rates)
-    offset_steps: int = 0
-    #: ... applied only where the observed cos θ is at least this (near upright, where a
-    #: model error shows as a held offset; while swinging the residual is state-dependent
-    #: and its mean misleads); -1 applies it everywhere
-    offset_min_cos: float = 0.7
+    #: offset-free correction: fitted to the model's one-step latent residuals over the last
+    #: this-many observed transitions (0 disables)
+    offset_steps: int = 5
+    #: ... applied only where every one of those observations and the current one has cos θ
+    #: at least this (|θ| < 0.2 rad: near
+    #: upright, where a model error shows as a held offset; while swinging the residual is
+    #: state-dependent and its mean misleads); -1 applies it everywhere
+    offset_min_cos: float = 0.98
+    #: ... and |θ̇| at most this (rad/s): a swing passing through upright is not a held offset
+    offset_max_speed: float = 1.0
+    #: what the correction estimates: "input" (one torque bias d̂ per instance, the
+    #: least-squares fit of ``z_{j+1} ≈ A z_j + B (u_j + d̂) + o``; ``B d̂`` is added to the
+    #: offset) or "latent" (the mean latent residual itself, nz numbers)
+    offset_model: str = "input"
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -140,6 +152,8 @@ class LatentMPCController:
         self.config = cfg = config or LatentMPCConfig()
         if cfg.cost_mode not in ("gauss_newton", "fixed"):
             raise ValueError(f"cost_mode must be 'gauss_newton' or 'fixed', got {cfg.cost_mode!r}")
+        if cfg.offset_model not in ("input", "latent"):
+            raise ValueError(f"offset_model must be 'input' or 'latent', got {cfg.offset_model!r}")
         self.cost: LatentCost = lift_cost(model, method=cfg.cost_method, ridge=cfg.ridge)
         self.nz = self.cost.nz
         self.nu = 1
@@ -195,7 +209,9 @@ class LatentMPCController:
                 o[ok] = np.asarray(ident.o_d, dtype=np.float64)
                 z0[ok] = np.asarray(self.model.encode(obs[ok]), dtype=np.float64)
             A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
-            near = obs[:, 0] >= cfg.offset_min_cos
+            # held near upright: the current and the last offset_steps observations
+            recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
+            near = np.all((recent[..., 0] >= cfg.offset_min_cos) & (np.abs(recent[..., -1]) <= cfg.offset_max_speed), axis=1)
             o = o + near[:, None] * self._offset_correction(xh, uh, obs, A, B, o)
             error = None
         except Exception as exc:  # noqa: BLE001 - the control loop must keep running
@@ -280,7 +296,14 @@ class LatentMPCController:
         z = np.asarray(self.model.encode(x_seq[ok]), dtype=np.float64)  # (e, k+1, nz)
         u = uh[ok, -k:]
         pred = np.einsum("eij,ekj->eki", A[ok], z[:, :-1]) + np.einsum("eij,ekj->eki", B[ok], u) + o[ok, None]
-        d[ok] = (z[:, 1:] - pred).mean(axis=1)
+        residual = (z[:, 1:] - pred).mean(axis=1)  # (e, nz)
+        if self.config.offset_model == "input":
+            b = B[ok]  # (e, nz, nu): least squares of B d ≈ mean residual
+            btb = np.einsum("eij,eik->ejk", b, b) + 1e-9 * np.eye(b.shape[-1])
+            dhat = np.linalg.solve(btb, np.einsum("eij,ei->ej", b, residual)[..., None])[..., 0]  # (e, nu)
+            d[ok] = np.einsum("eij,ej->ei", b, dhat)
+        else:
+            d[ok] = residual
         return d
 
     def _gate(self, obs_history, u_history, A, B, o):
