@@ -89,3 +89,24 @@ def test_identify_cli_bad_arguments_fail_with_one_line(args, needle):
     assert r.returncode == 1
     lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], r.stderr
+
+
+def test_held_out_windows_come_from_the_generated_files_only():
+    """The shipped pendulum model was fine-tuned on an on-policy file (``vcnode-app collect``):
+    the benchmark regenerates only the generated (excitation) files, with the same windows as a
+    card that never listed the collected one."""
+    import copy
+
+    from vcnode.evaluate.identify import heldout_windows
+
+    loaded = load_checkpoint(REPO / "assets" / "models" / "mujoco-pendulum-vcnodeti")
+    files = loaded.card["data"]["files"]
+    assert any((f.get("config") or {}).get("kind") == "mpc-collect" for f in files)
+    x, u, p, used = heldout_windows(loaded, 40, seed=5)
+    assert x.shape == (40, 61, 3) and all(c["actions"] in ("mixed", "perlin", "uniform") for c in used)
+    stripped = copy.copy(loaded)
+    stripped.card = dict(loaded.card, data=dict(loaded.card["data"],
+                         files=[f for f in files if (f.get("config") or {}).get("kind") != "mpc-collect"]))
+    x2, u2, p2, _ = heldout_windows(stripped, 40, seed=5)
+    np.testing.assert_array_equal(x, x2)
+    np.testing.assert_array_equal(u, u2)

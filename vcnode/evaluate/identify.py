@@ -1,9 +1,9 @@
 """Few-shot identification benchmark: 30 observed steps identify, the next 30 are predicted.
 
 Setup. ``episodes`` fresh random instances of the checkpoint's system, generated like its
-training data (each training file's generation config from ``card.json``: actions, start
+training data (each generated training file's config from ``card.json``: actions, start
 mode, episode length; episodes split in proportion; a new seed per file derived from
-``seed``), one window of 61 steps per instance at a seeded random offset. Every model sees
+``seed``; on-policy files from ``vcnode-app collect`` are left out, as they need a controller), one window of 61 steps per instance at a seeded random offset. Every model sees
 the same windows: context ``x[0:30], u[0:30]``, current state ``x[30]``, future controls
 ``u[30:60]``; it predicts ``x[31:61]`` with the posterior mean (``samples=0``) and the
 ``exact`` solver (zero-order hold; models with a non-linear field use their own solver).
@@ -119,7 +119,10 @@ def heldout_windows(loaded: Loaded, episodes: int, seed: int) -> tuple[np.ndarra
     if not system:
         raise BenchmarkError("the checkpoint names no system; cannot generate held-out instances")
     files = (loaded.card.get("data") or {}).get("files") or []
-    configs = [f.get("config") or {} for f in files if isinstance(f, dict)]
+    # on-policy files (``vcnode-app collect``) need a controller to regenerate; the benchmark keeps
+    # to the generated (excitation) files, so models trained with and without them share windows
+    files = [f for f in files if isinstance(f, dict) and (f.get("config") or {}).get("kind") != "mpc-collect"]
+    configs = [f.get("config") or {} for f in files]
     if not configs:
         configs = [dict(system=system, actions="mixed", start="default", steps=200)]
     weights = np.array([max(1, int((f or {}).get("episodes", 1))) for f in (files or [{}])], dtype=float)
