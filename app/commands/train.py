@@ -1,9 +1,9 @@
 """``vcnode-app train``: train a model on a generated dataset, with best/last checkpoints.
 
 Example: ``vcnode-app train --system pendulum --model vcnodeti --data data/pendulum.npz
---out runs/pendulum --minutes 40``; continue with ``--resume`` (same ``--out``); fine-tune a checkpoint on more data with
-``--init-from DIR``. ``--data``
-may be given several times (files of the same system and episode length). Writes
+--out runs/pendulum --minutes 40``; continue with ``--resume`` (same ``--out``); fine-tune a
+checkpoint on more data with ``--init-from DIR``. ``--data`` may be given several times
+(files of the same system and episode length). Writes
 ``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
 ``last/`` also holds the optimiser state). Bad arguments print one ``error: ...`` line and
 exit 1.

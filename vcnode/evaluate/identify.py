@@ -3,7 +3,8 @@
 Setup. ``episodes`` fresh random instances of the checkpoint's system, generated like its
 training data (each generated training file's config from ``card.json``: actions, start
 mode, episode length; episodes split in proportion; a new seed per file derived from
-``seed``; on-policy files from ``vcnode-app collect`` are left out, as they need a controller), one window of 61 steps per instance at a seeded random offset. Every model sees
+``seed``; on-policy files from ``vcnode-app collect`` are left out, as they need a
+controller), one window of 61 steps per instance at a seeded random offset. Every model sees
 the same windows: context ``x[0:30], u[0:30]``, current state ``x[30]``, future controls
 ``u[30:60]``; it predicts ``x[31:61]`` with the posterior mean (``samples=0``) and the
 ``exact`` solver (zero-order hold; models with a non-linear field use their own solver).

@@ -28,11 +28,10 @@ the command that reproduces the file (``command``).
 
 from __future__ import annotations
 
-import hashlib
+import functools
 import multiprocessing as mp
 import shlex
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -110,9 +109,12 @@ class NoisyController:
         return u, info
 
 
-def weights_sha256(model_dir: str | Path) -> str:
-    """SHA-256 of the checkpoint's ``weights.safetensors`` (hex)."""
-    return hashlib.sha256((Path(model_dir) / "weights.safetensors").read_bytes()).hexdigest()
+@functools.lru_cache(maxsize=2)
+def _predictor(model_dir: str):
+    """The checkpoint's :class:`~vcnode.models.predictor.Predictor`, loaded once per process."""
+    from vcnode.models.predictor import Predictor
+
+    return Predictor.load(model_dir)
 
 
 def _chunk_task(task: dict) -> dict[str, np.ndarray]:
@@ -121,7 +123,6 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
 
     from vcnode.data.excitation import perlin_noise
     from vcnode.data.randomize import sample_params
-    from vcnode.models.predictor import Predictor
     from vcnode.mpc.closed_loop import excitation_actions, run_batch
     from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
     from vcnode.systems import get_system
@@ -141,7 +142,7 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     control_steps = cfg.steps - 1
     gain = rng.uniform(cfg.noise_low, cfg.noise_high, size=(n, 1))
     noise = (gain * perlin_noise(rng, n, control_steps))[:, :, None]  # (n, T, 1) N·m
-    mpc = LatentMPCController(Predictor.load(cfg.model),
+    mpc = LatentMPCController(_predictor(cfg.model),
                               LatentMPCConfig(horizon=cfg.horizon, history=cfg.excitation_steps))
     ep = run_batch(system, params, state0, NoisyController(mpc, noise, cfg.excitation_steps),
                    steps=control_steps, excitation=excitation, history=cfg.excitation_steps)
@@ -181,11 +182,11 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
                     results.append(r)
                     bar.update(t["n"])
     cat = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=weights_sha256(cfg.model),
+    config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=loaded.config.get("weights_sha256"),
                   command=cfg.command(out or "OUT.npz"))
     return Dataset(x=cat["x"], u=cat["u"], state=cat["state"], params=cat["params"],
                    param_names=tuple(system.param_names), dt=float(system.dt), system=cfg.system,
                    seed=cfg.seed, config=config)
 
 
-__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset", "weights_sha256"]
+__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset"]

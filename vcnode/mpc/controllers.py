@@ -15,8 +15,10 @@ At every control step, for each instance:
    over the last 5 observed transitions and ``B_d d̂`` is added to ``o_d``, as in
    offset-free MPC with an input-disturbance model. Without it a model whose upright
    equilibrium is slightly off holds the pendulum still at an offset (~0.2 rad, torque
-   ~1 N·m) that it believes optimal; on 60 random instances it raised the strict success
-   from 5 % to 72 % with the CaDM-rule success unchanged (75 %). The full latent residual
+   ~1 N·m) that it believes optimal. It is applied once the pendulum has been within
+   ``offset_min_cos`` and ``offset_max_speed`` of upright for ``offset_steps`` steps; on 500
+   random instances (gym starts, seed 7) it took the strict success from 4.4 % to 76.0 %, the
+   CaDM-rule success from 79.6 % to 76.6 %. The full latent residual
    (``offset_model="latent"``, nz numbers) is too free and broke the swing-up;
 2. **lift**: ``z_0 = encode(x_now)``. Default (``cost_mode="gauss_newton"``): the model
    rolls the warm plan (previous plan shifted) out from ``z_0``; along that latent
@@ -94,9 +96,8 @@ class LatentMPCConfig:
     #: this-many observed transitions (0 disables)
     offset_steps: int = 5
     #: ... applied only where every one of those observations and the current one has cos θ
-    #: at least this (|θ| < 0.2 rad: near
-    #: upright, where a model error shows as a held offset; while swinging the residual is
-    #: state-dependent and its mean misleads); -1 applies it everywhere
+    #: at least this (|θ| < 0.2 rad: near upright, where a model error shows as a held
+    #: offset; while swinging the residual is state-dependent and its mean misleads)
     offset_min_cos: float = 0.98
     #: ... and |θ̇| at most this (rad/s): a swing passing through upright is not a held offset
     offset_max_speed: float = 1.0
@@ -212,7 +213,9 @@ class LatentMPCController:
             # held near upright: the current and the last offset_steps observations
             recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
             near = np.all((recent[..., 0] >= cfg.offset_min_cos) & (np.abs(recent[..., -1]) <= cfg.offset_max_speed), axis=1)
-            o = o + near[:, None] * self._offset_correction(xh, uh, obs, A, B, o)
+            if cfg.offset_steps > 0 and near.any():  # only the instances held near upright pay for it
+                o = o.copy()
+                o[near] += self._offset_correction(xh[near], uh[near], obs[near], A[near], B[near], o[near])
             error = None
         except Exception as exc:  # noqa: BLE001 - the control loop must keep running
             error = f"identify_error: {type(exc).__name__}: {exc}"
@@ -280,10 +283,11 @@ class LatentMPCController:
         return u, info
 
     def _offset_correction(self, xh, uh, obs, A, B, o) -> np.ndarray:
-        """Mean latent one-step residual ``z_{j+1} - (A z_j + B u_j + o)`` of the model over
-        the last ``offset_steps`` observed transitions (the last one ends at ``obs``), (E,nz);
-        zero where unavailable. Offset-free MPC: a model whose equilibria are slightly off
-        would otherwise hold the pendulum at an offset (it believes it is at its optimum)."""
+        """The offset correction (E,nz) from the model's mean latent one-step residual
+        ``z_{j+1} - (A z_j + B u_j + o)`` over the last ``offset_steps`` observed transitions
+        (the last one ends at ``obs``): ``B d̂`` with ``d̂`` its least-squares torque bias
+        (``offset_model="input"``) or the residual itself (``"latent"``); zero where
+        unavailable."""
         k = min(self.config.offset_steps, xh.shape[1])
         E, nz = o.shape
         if k <= 0:

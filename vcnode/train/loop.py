@@ -22,6 +22,7 @@ Ctrl-C or SIGTERM stops after the current step and still saves.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import platform
@@ -198,9 +199,10 @@ class _StopFlag:
             signal.signal(sig, old)
 
 
-def _init_checkpoint(config: TrainConfig) -> tuple[Model, Any]:
-    """The model and observation normaliser of ``config.init_from`` (fine-tuning); raises
-    ``TrainError`` when it is of another kind or another system."""
+def _init_checkpoint(config: TrainConfig) -> tuple[Model, Any, dict[str, Any]]:
+    """The model, observation normaliser and card record of ``config.init_from`` (fine-tuning):
+    the record holds its path, verified weights hash and its own training (steps, seconds,
+    commands). Raises ``TrainError`` when it is of another kind or another system."""
     from vcnode.models.checkpoint import normalizers_from_dict
 
     loaded = load_checkpoint(config.init_from)
@@ -211,30 +213,15 @@ def _init_checkpoint(config: TrainConfig) -> tuple[Model, Any]:
         raise TrainError(f"--init-from {config.init_from} was trained on {loaded.system!r}, not {config.system!r}")
     cfg = loaded.model.config
     x_norm, _ = normalizers_from_dict(loaded.normalizer, int(cfg.obs_dim), int(cfg.action_dim))
-    return loaded.model, x_norm
-
-
-def _init_record(path: str | None) -> dict[str, Any] | None:
-    """What a fine-tuned card says about its starting checkpoint: path, weights hash and
-    that checkpoint's own training (steps, seconds) and commands."""
-    if not path:
-        return None
-    import hashlib
-    import json
-
-    d = Path(path)
-    record: dict[str, Any] = dict(path=str(d), weights_sha256=hashlib.sha256((d / "weights.safetensors").read_bytes()).hexdigest())
-    card_path = d / "card.json"
-    if card_path.is_file():
-        card = json.loads(card_path.read_text())
-        t = card.get("training", {})
-        record.update(steps=t.get("total_steps", t.get("steps")), time_s=t.get("total_time_s", t.get("time_s")),
-                      commands=card.get("commands"))
-    return record
+    t = loaded.card.get("training", {})
+    record = dict(path=str(config.init_from), weights_sha256=loaded.config.get("weights_sha256"),
+                  steps=t.get("total_steps", t.get("steps")), time_s=t.get("total_time_s", t.get("time_s")),
+                  commands=loaded.card.get("commands"))
+    return loaded.model, x_norm, record
 
 
 def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: str, command: str | None,
-          metrics: dict[str, float]) -> dict[str, Any]:
+          metrics: dict[str, float], init_record: dict[str, Any] | None = None) -> dict[str, Any]:
     return dict(
         system=data.system,
         model_kind=config.model,
@@ -242,9 +229,10 @@ def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: s
         commands=dict(data=[generate_command(s) for s in data.sources], train=command),
         data=dict(files=data.sources, train_instances=int(len(data.train_idx)), val_instances=int(len(data.val_idx)),
                   steps_per_episode=int(data.x_train.shape[1]), dt=data.dt,
-                  normalisation="min-max per feature on the training instances; actions by the control limits"),
+                  normalisation=("min-max per feature: the --init-from checkpoint's statistics" if init_record
+                                 else "min-max per feature on the training instances") + "; actions by the control limits"),
         train_config=config.to_dict(),
-        init_from=_init_record(config.init_from),
+        init_from=init_record,
         training=dict(steps=state.step, epochs=state.epoch, time_s=round(state.elapsed_s, 1), stopped_by=stopped_by,
                       machine=f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
                       threads=torch.get_num_threads(), torch=torch.__version__),
@@ -301,6 +289,12 @@ def train(
     base = _init_checkpoint(config) if saved is None and config.init_from else None
     data = load_training_data(data_paths, config.val_fraction, config.seed, system=config.system,
                               x_norm=None if base is None else base[1])
+    if base is not None:
+        init_record = base[2]
+    elif saved is not None and config.init_from:  # a resumed fine-tune keeps the record made at its start
+        init_record = json.loads((last_dir / "card.json").read_text()).get("init_from")
+    else:
+        init_record = None
     x_val, u_val, inst_val = fixed_windows(data.x_val, data.u_val, config.val_windows, config.seed)
     p_val = data.p_val[inst_val]
     batch_gen = torch.Generator().manual_seed(config.seed)
@@ -357,7 +351,7 @@ def train(
         improved = val["rmse"] < state.best_val_rmse
         if improved:
             state.best_val_rmse, state.best_epoch = val["rmse"], state.epoch
-        card = _card(config, data, state, stopped_by, command, metrics)
+        card = _card(config, data, state, stopped_by, command, metrics, init_record)
         save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
         save_training_state(last_dir, optimizer, state, extra, rngs)
         if improved or not (best_dir / "weights.safetensors").exists():
@@ -414,7 +408,7 @@ def train(
         if steps_in_epoch > 0 or state.epoch == 0 or not (last_dir / "train_state.json").exists():
             end_epoch()  # a partial epoch: validate and save so nothing is lost
         else:  # rewrite the cards with the final stop reason
-            card = _card(config, data, state, stopped_by, command, metrics)
+            card = _card(config, data, state, stopped_by, command, metrics, init_record)
             save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
             save_training_state(last_dir, optimizer, state, extra, rngs)
     bar.close()
