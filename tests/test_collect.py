@@ -59,6 +59,23 @@ def test_same_seed_same_arrays_and_noise_changes_the_controls(collected):
     assert np.abs(quiet.u[:, 30:-1] - loud.u[:, 30:-1]).mean() > 0.1
 
 
+def test_heavy_instances_only_when_asked():
+    from vcnode.mpc.collect import sample_heavy_params
+
+    system = get_system("mujoco-pendulum")
+    heavy = sample_heavy_params(system, 400, np.random.default_rng(0), 6.0)
+    torque = heavy.prod(axis=1) / 2
+    assert heavy.shape == (400, 3) and torque.min() >= 6.0
+    # still the training distribution's support, and not a single repeated instance
+    assert np.all((heavy >= 0.4 * system.nominal) & (heavy <= 1.6 * system.nominal))
+    assert len(np.unique(heavy[:, 0])) == 400
+    ds = collect_dataset(small(episodes=3, chunk=3, min_gravity_torque=6.0), progress=False)
+    assert (ds.params.prod(axis=1) / 2).min() >= 6.0
+    assert "--min-gravity-torque 6" in ds.config["command"]
+    with pytest.raises(DatasetError, match="min_gravity_torque"):
+        collect_dataset(small(min_gravity_torque=30.0), progress=False)
+
+
 def test_bad_settings_are_refused():
     for kw, needle in ((dict(start="sideways"), "unknown start"), (dict(noise_low=2.0, noise_high=1.0), "noise_low"),
                        (dict(steps=20), "excitation"), (dict(system="cartpole"), "pendulum")):

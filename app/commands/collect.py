@@ -26,6 +26,8 @@ def register(cli: typer.Typer) -> None:
         seed: int = typer.Option(0, help="Root seed of every random draw."),
         start: str = typer.Option("mixed", help="Start states: gym, down or mixed (half each)."),
         noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m)."),
+        min_gravity_torque: float = typer.Option(
+            0.0, help="Only instances with m·g·l/2 at least this (N·m), drawn from the training distribution; 0: all."),
         workers: int = typer.Option(2, help="Worker processes."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     ) -> None:
@@ -44,7 +46,8 @@ def register(cli: typer.Typer) -> None:
         try:
             path = check_writable(out)
             cfg = CollectConfig(model=model, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
-                                noise_low=low, noise_high=high, workers=workers)
+                                noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque,
+                                workers=workers)
             ds = collect_dataset(cfg, out=out, progress=progress)
             save_dataset(ds, path)
         except DatasetError as exc:

@@ -10,7 +10,11 @@ model and the true simulator take part; no reference controller is used.
 
 Per episode (``steps`` observations, as the generated files):
 
-- g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution);
+- g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution), or,
+  with ``min_gravity_torque`` > 0, from that distribution conditioned on the peak gravity
+  torque ``m·g·l/2`` (N·m) being at least that (rejection sampling,
+  :func:`sample_heavy_params`): the heavy pendulums, 2-5 times the torque limit, are where
+  the learned MPC fails, and random torques never bring them near upright;
 - start ``gym`` (θ ~ U(-π, π), θ̇ ~ U(-1, 1)), ``down`` (hanging at rest), or ``mixed``
   (each episode one of the two with probability 1/2);
 - the first 30 actions are the closed loop's Perlin excitation
@@ -58,6 +62,8 @@ class CollectConfig:
     noise_low: float = 0.0
     noise_high: float = 1.0
     excitation_steps: int = 30
+    #: condition the parameters on m·g·l/2 >= this (N·m); 0: the training distribution
+    min_gravity_torque: float = 0.0
     horizon: int = 24
     chunk: int = 250
     workers: int = 2
@@ -75,6 +81,9 @@ class CollectConfig:
             raise DatasetError(f"unknown start {self.start!r}; choose one of {', '.join(STARTS)}")
         if not 0.0 <= self.noise_low <= self.noise_high:
             raise DatasetError(f"need 0 <= noise_low <= noise_high, got {self.noise_low}, {self.noise_high}")
+        if not 0.0 <= self.min_gravity_torque <= 10.0:
+            raise DatasetError(f"min_gravity_torque must be in [0, 10] N·m (the heaviest instances reach "
+                               f"about 20), got {self.min_gravity_torque}")
         if self.system not in ("pendulum", "mujoco-pendulum"):
             raise DatasetError(f"collection runs the pendulum MPC; system must be pendulum or mujoco-pendulum, "
                                f"got {self.system!r}")
@@ -83,7 +92,10 @@ class CollectConfig:
         """The ``vcnode-app collect`` command that reproduces this file."""
         parts = ["vcnode-app", "collect", "--model", self.model, "--system", self.system,
                  "--episodes", str(self.episodes), "--steps", str(self.steps), "--seed", str(self.seed),
-                 "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}", "--out", out]
+                 "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}"]
+        if self.min_gravity_torque > 0:
+            parts += ["--min-gravity-torque", f"{self.min_gravity_torque:g}"]
+        parts += ["--out", out]
         return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -109,6 +121,23 @@ class NoisyController:
         return u, info
 
 
+def sample_heavy_params(system: Any, n: int, rng: np.random.Generator, min_gravity_torque: float) -> np.ndarray:
+    """``(n, 3)`` parameters (g, m, l) from :func:`vcnode.data.randomize.sample_params`
+    conditioned on ``m·g·l/2 >= min_gravity_torque`` (N·m), by rejection in batches of n."""
+    from vcnode.data.randomize import sample_params
+
+    kept: list[np.ndarray] = []
+    have = 0
+    for _ in range(1000):
+        p = sample_params(system, n, rng)
+        p = p[np.prod(p, axis=1) / 2 >= min_gravity_torque]
+        kept.append(p)
+        have += len(p)
+        if have >= n:
+            return np.concatenate(kept)[:n]
+    raise DatasetError(f"could not draw {n} instances with m·g·l/2 >= {min_gravity_torque} N·m")
+
+
 @functools.lru_cache(maxsize=2)
 def _predictor(model_dir: str):
     """The checkpoint's :class:`~vcnode.models.predictor.Predictor`, loaded once per process."""
@@ -132,7 +161,10 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     n = task["n"]
     rng = np.random.default_rng(task["seed_seq"])
     system = get_system(cfg.system)
-    params = sample_params(system, n, rng)
+    if cfg.min_gravity_torque > 0:
+        params = sample_heavy_params(system, n, rng, cfg.min_gravity_torque)
+    else:
+        params = sample_params(system, n, rng)
     if cfg.start == "mixed":
         down = rng.random(n) < 0.5
         state0 = np.where(down[:, None], system.initial_state(rng, n, "down"), system.initial_state(rng, n, "gym"))
@@ -189,4 +221,4 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
                    seed=cfg.seed, config=config)
 
 
-__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset"]
+__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset", "sample_heavy_params"]

@@ -28,8 +28,15 @@ At every control step, for each instance:
    follow θ² far from upright because the encoder is nonlinear (a fixed lift can even
    make hanging down a local minimum). ``cost_mode="fixed"`` uses one lifted quadratic
    (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
-   LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`), batched;
-   only the learned model is used;
+   LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`) over 16
+   further steps (``terminal_doublings=4``), batched; only the learned model is used.
+   Lift and solve run twice per step (``sqp_iterations=2``): the second linearisation is
+   along the first solve's plan, not the shifted old one. Both matter for the heavy
+   pendulums (m·g·l/2 ≥ 6 N·m, 3 to 8 times the torque limit) that must be caught with
+   little speed to spare: on 150 such instances (gym starts) the CaDM-rule success went
+   from 0.21 (one iteration, 4 terminal steps) to 0.39 (two iterations) and 0.45 (both); on
+   500 random instances (seed 7) from 76.6 to 83.6 % (gym) and the QP time per step
+   from 0.4 to 0.8 ms. More iterations (3, 5) or a longer terminal (64 steps) did not help;
 3. **solve**: the condensed QP (:mod:`vcnode.mpc.qp`) with torque bounds ±2 N·m,
    warm-started from the instance's previous plan shifted by one step;
 4. apply the first control. A failed step (identification error, non-finite model, solver
@@ -79,14 +86,16 @@ class LatentMPCConfig:
     #: trajectory (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`); "fixed": one lifted
     #: quadratic (``cost_method``) for the whole episode
     cost_mode: str = "gauss_newton"
-    #: re-linearise-and-solve rounds per step in "gauss_newton" mode (1: real-time iteration)
-    sqp_iterations: int = 1
+    #: re-linearise-and-solve rounds per step in "gauss_newton" mode (1: real-time iteration;
+    #: 2 measured better on heavy pendulums, see the module docstring)
+    sqp_iterations: int = 2
     #: fixed lifting, see :func:`vcnode.mpc.cost.lift_cost`: "jacobian" or "fit"
     cost_method: str = "jacobian"
     #: relative ridge added to the lifted Q
     ridge: float = 1e-3
-    #: terminal cost: LQR cost-to-go over 2^doublings steps of the identified system (0: Qf = Q)
-    terminal_doublings: int = 2
+    #: terminal cost: LQR cost-to-go over 2^doublings steps of the identified system past the
+    #: horizon (0: Qf = Q; 4: 16 steps)
+    terminal_doublings: int = 4
     #: persistent-excitation gate: when the context's excitation (see
     #: :func:`context_excitation`) is below this, the instance keeps the model identified
     #: from its last informative context (a still pendulum's window identifies nothing);
