@@ -76,6 +76,21 @@ def test_heavy_instances_only_when_asked():
         collect_dataset(small(min_gravity_torque=30.0), progress=False)
 
 
+def test_controller_settings_are_recorded_and_change_the_episodes(collected):
+    # the file records the full controller config, so it stays reproducible when defaults change
+    assert collected.config["controller"]["sqp_iterations"] >= 1 and "--mpc" not in collected.config["command"]
+    one = collect_dataset(small(mpc={"sqp_iterations": 1, "terminal_doublings": 2}), progress=False)
+    assert one.config["controller"]["sqp_iterations"] == 1 and one.config["controller"]["terminal_doublings"] == 2
+    assert "--mpc sqp_iterations=1 --mpc terminal_doublings=2" in one.config["command"]
+    np.testing.assert_array_equal(one.params, collected.params)
+    if collected.config["controller"]["sqp_iterations"] != 1:
+        assert np.abs(one.u[:, 30:-1] - collected.u[:, 30:-1]).max() > 1e-3
+    for bad, needle in (({"sqp": 2}, "unknown MPC setting"), ({"sqp_iterations": "two"}, "must be int"),
+                        ({"cost_mode": "magic"}, "cost_mode")):
+        with pytest.raises(DatasetError, match=needle):
+            collect_dataset(small(mpc=bad), progress=False)
+
+
 def test_bad_settings_are_refused():
     for kw, needle in ((dict(start="sideways"), "unknown start"), (dict(noise_low=2.0, noise_high=1.0), "noise_low"),
                        (dict(steps=20), "excitation"), (dict(system="cartpole"), "pendulum")):
@@ -93,3 +108,7 @@ def test_cli_writes_a_loadable_file_and_fails_cleanly(tmp_path):
     bad = subprocess.run([*cmd[:-1], str(tmp_path / "d.npz"), "--noise", "x"], capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 1 and "--noise" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "d.npz").exists()
+    for bad, needle in (("sqp_iterations", "NAME=VALUE"), ("nonsense=1", "unknown MPC setting")):
+        r = subprocess.run([*cmd[:-1], str(tmp_path / "e.npz"), "--mpc", bad], capture_output=True, text=True, cwd=REPO)
+        assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "e.npz").exists()

@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import multiprocessing as mp
 import shlex
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -64,6 +64,11 @@ class CollectConfig:
     excitation_steps: int = 30
     #: condition the parameters on m·g·l/2 >= this (N·m); 0: the training distribution
     min_gravity_torque: float = 0.0
+    #: settings of the controlling MPC that differ from the
+    #: :class:`~vcnode.mpc.controllers.LatentMPCConfig` defaults (name -> number or string);
+    #: the defaults change as the controller improves, so a file records its full controller
+    #: config too (``config["controller"]``)
+    mpc: dict = field(default_factory=dict)
     horizon: int = 24
     chunk: int = 250
     workers: int = 2
@@ -81,6 +86,7 @@ class CollectConfig:
             raise DatasetError(f"unknown start {self.start!r}; choose one of {', '.join(STARTS)}")
         if not 0.0 <= self.noise_low <= self.noise_high:
             raise DatasetError(f"need 0 <= noise_low <= noise_high, got {self.noise_low}, {self.noise_high}")
+        self.controller_config()  # unknown or badly typed MPC settings
         if not 0.0 <= self.min_gravity_torque <= 10.0:
             raise DatasetError(f"min_gravity_torque must be in [0, 10] N·m (the heaviest instances reach "
                                f"about 20), got {self.min_gravity_torque}")
@@ -95,8 +101,31 @@ class CollectConfig:
                  "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}"]
         if self.min_gravity_torque > 0:
             parts += ["--min-gravity-torque", f"{self.min_gravity_torque:g}"]
+        for key, value in sorted(self.mpc.items()):
+            parts += ["--mpc", f"{key}={value}"]
         parts += ["--out", out]
         return " ".join(shlex.quote(p) for p in parts)
+
+
+    def controller_config(self):
+        """The :class:`~vcnode.mpc.controllers.LatentMPCConfig` that controls; raises
+        :class:`DatasetError` for an unknown or badly typed setting in ``mpc``."""
+        from vcnode.mpc.controllers import LatentMPCConfig
+
+        kinds = {f.name: f.type for f in fields(LatentMPCConfig) if f.type in ("int", "float", "str", "bool")}
+        kinds.pop("horizon"), kinds.pop("history")
+        for key, value in self.mpc.items():
+            if key not in kinds:
+                raise DatasetError(f"unknown MPC setting {key!r}; choose from {', '.join(sorted(kinds))}")
+            ok = {"int": isinstance(value, int) and not isinstance(value, bool), "bool": isinstance(value, bool),
+                  "float": isinstance(value, (int, float)) and not isinstance(value, bool),
+                  "str": isinstance(value, str)}[kinds[key]]
+            if not ok:
+                raise DatasetError(f"MPC setting {key} must be {kinds[key]}, got {value!r}")
+        try:
+            return LatentMPCConfig(horizon=self.horizon, history=self.excitation_steps, **self.mpc)
+        except ValueError as exc:
+            raise DatasetError(f"bad MPC settings: {exc}") from None
 
 
 class NoisyController:
@@ -153,7 +182,7 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     from vcnode.data.excitation import perlin_noise
     from vcnode.data.randomize import sample_params
     from vcnode.mpc.closed_loop import excitation_actions, run_batch
-    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+    from vcnode.mpc.controllers import LatentMPCController
     from vcnode.systems import get_system
 
     torch.set_num_threads(1)
@@ -174,8 +203,7 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     control_steps = cfg.steps - 1
     gain = rng.uniform(cfg.noise_low, cfg.noise_high, size=(n, 1))
     noise = (gain * perlin_noise(rng, n, control_steps))[:, :, None]  # (n, T, 1) N·m
-    mpc = LatentMPCController(_predictor(cfg.model),
-                              LatentMPCConfig(horizon=cfg.horizon, history=cfg.excitation_steps))
+    mpc = LatentMPCController(_predictor(cfg.model), cfg.controller_config())
     ep = run_batch(system, params, state0, NoisyController(mpc, noise, cfg.excitation_steps),
                    steps=control_steps, excitation=excitation, history=cfg.excitation_steps)
     u = np.concatenate([ep.u, np.zeros((n, 1, ep.u.shape[-1]))], axis=1)  # last action never applied
@@ -215,6 +243,7 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
                     bar.update(t["n"])
     cat = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
     config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=loaded.config.get("weights_sha256"),
+                  controller=asdict(cfg.controller_config()),
                   command=cfg.command(out or "OUT.npz"))
     return Dataset(x=cat["x"], u=cat["u"], state=cat["state"], params=cat["params"],
                    param_names=tuple(system.param_names), dt=float(system.dt), system=cfg.system,

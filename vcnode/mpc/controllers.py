@@ -122,6 +122,14 @@ class LatentMPCConfig:
     chunk: int = 512
     qp: QPSettings = field(default_factory=QPSettings)
 
+    def __post_init__(self) -> None:
+        if self.cost_mode not in ("gauss_newton", "fixed"):
+            raise ValueError(f"cost_mode must be 'gauss_newton' or 'fixed', got {self.cost_mode!r}")
+        if self.offset_model not in ("input", "latent"):
+            raise ValueError(f"offset_model must be 'input' or 'latent', got {self.offset_model!r}")
+        if self.sqp_iterations < 1 or self.horizon < 1 or self.history < 1:
+            raise ValueError("horizon, history and sqp_iterations must be at least 1")
+
 
 @dataclass
 class StepInfo:
@@ -160,10 +168,6 @@ class LatentMPCController:
     def __init__(self, model: IdentifyingModel, config: LatentMPCConfig | None = None) -> None:
         self.model = model
         self.config = cfg = config or LatentMPCConfig()
-        if cfg.cost_mode not in ("gauss_newton", "fixed"):
-            raise ValueError(f"cost_mode must be 'gauss_newton' or 'fixed', got {cfg.cost_mode!r}")
-        if cfg.offset_model not in ("input", "latent"):
-            raise ValueError(f"offset_model must be 'input' or 'latent', got {cfg.offset_model!r}")
         self.cost: LatentCost = lift_cost(model, method=cfg.cost_method, ridge=cfg.ridge)
         self.nz = self.cost.nz
         self.nu = 1
