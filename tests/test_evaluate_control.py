@@ -59,6 +59,25 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
     assert set(out["latency_ms"]) == LATENCY
     for v in out["latency_ms"].values():
         assert 0.0 < v["median"] <= v["p95"] < 10_000
+    # the learned controller's full settings are recorded (the defaults change over time)
+    from dataclasses import asdict
+
+    from vcnode.mpc.controllers import LatentMPCConfig
+
+    assert out["controller"] == json.loads(json.dumps(asdict(LatentMPCConfig())))
+
+
+def test_mpc_options_reach_the_controller_and_are_recorded(tmp_path):
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run(CLI + ["--model", str(SHIPPED_MODEL), "--instances", "2", "--controllers", "vcnode",
+                                 "--starts", "gym", "--workers", "1", "--json", "--no-progress",
+                                 "--mpc", "sqp_iterations=1", "--mpc", "ridge=0.01"],
+                          capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    assert out["config"]["controller_options"] == {"sqp_iterations": 1, "ridge": 0.01}
+    assert out["controller"]["sqp_iterations"] == 1 and out["controller"]["ridge"] == 0.01
 
 
 def test_references_only_run_needs_no_model(tmp_path):
@@ -82,6 +101,9 @@ def test_bad_arguments_give_one_error_line(tmp_path):
         (["--model", str(tmp_path), "--instances", "ten"], "--instances must be an integer"),
         (["--model", str(tmp_path), "--controllers", "pid"], "--controllers"),
         (["--model", str(tmp_path), "--instances", "2"], "error:"),  # a folder that is no checkpoint
+        (["--model", str(SHIPPED_MODEL), "--mpc", "sqp_iterations"], "NAME=VALUE"),
+        (["--model", str(SHIPPED_MODEL), "--mpc", "sqp=2"], "unknown MPC setting"),
+        (["--model", str(SHIPPED_MODEL), "--mpc", "sqp_iterations=0"], "at least 1"),
     ]:
         proc = subprocess.run(CLI + args, capture_output=True, text=True, env=env, cwd=repo, timeout=120)
         assert proc.returncode == 1, (args, proc.stderr)

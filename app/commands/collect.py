@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import typer
 
+from app.commands.mpc_settings import mpc_option, parse_mpc_settings
+
 
 def register(cli: typer.Typer) -> None:
     """Add the ``collect`` subcommand to ``cli``."""
@@ -28,9 +30,7 @@ def register(cli: typer.Typer) -> None:
         noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m)."),
         min_gravity_torque: float = typer.Option(
             0.0, help="Only instances with m·g·l/2 at least this (N·m), drawn from the training distribution; 0: all."),
-        mpc: list[str] = typer.Option(
-            [], "--mpc", help="MPC setting NAME=VALUE differing from the controller's defaults (repeatable), "
-                              "e.g. --mpc sqp_iterations=1."),
+        mpc: list[str] = mpc_option(),
         workers: int = typer.Option(2, help="Worker processes."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     ) -> None:
@@ -46,12 +46,10 @@ def register(cli: typer.Typer) -> None:
             low, high = (float(v) for v in noise.split(","))
         except ValueError:
             fail(f"--noise must be LOW,HIGH (two numbers), got {noise!r}")
-        settings = {}
-        for item in mpc:
-            name, sep, value = item.partition("=")
-            if not sep or not name:
-                fail(f"--mpc must be NAME=VALUE, got {item!r}")
-            settings[name.strip()] = _number_or_text(value.strip())
+        try:
+            settings = parse_mpc_settings(mpc)
+        except ValueError as exc:
+            fail(str(exc))
         try:
             path = check_writable(out)
             cfg = CollectConfig(model=model, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
@@ -63,14 +61,3 @@ def register(cli: typer.Typer) -> None:
             fail(str(exc))
         typer.echo(f"wrote {path}: {ds.n_episodes} episodes x {ds.n_steps} steps of {ds.system}")
 
-
-def _number_or_text(value: str):
-    """``"2"`` -> 2, ``"0.5"`` -> 0.5, ``"true"``/``"false"`` -> bool, anything else stays text."""
-    if value.lower() in ("true", "false"):
-        return value.lower() == "true"
-    for kind in (int, float):
-        try:
-            return kind(value)
-        except ValueError:
-            pass
-    return value

@@ -17,6 +17,8 @@ from typing import Optional
 
 import typer
 
+from app.commands.mpc_settings import mpc_option, parse_mpc_settings
+
 
 def control(
     model: str = typer.Option(..., help="Checkpoint folder of the learned model."),
@@ -33,6 +35,7 @@ def control(
                                      help="Episodes recorded per controller and start set (the first instances)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (stderr)."),
+    mpc: list[str] = mpc_option(),
 ) -> None:
     """Success rates, returns and latencies of the learned latent MPC and the references."""
     import torch
@@ -79,9 +82,13 @@ def control(
         fail(f"--system must be pendulum or mujoco-pendulum, got {system!r}")
     if "vcnode" in names and not Path(model).is_dir():
         fail(f"--model {model}: checkpoint directory not found")
+    try:
+        options = parse_mpc_settings(mpc)
+    except ValueError as exc:
+        fail(str(exc))
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
                             starts=start_sets, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes,
-                            progress=progress)
+                            progress=progress, controller_options=options)
     try:
         result = evaluate_control(cfg)
     except (CheckpointError, ValueError) as exc:

@@ -32,7 +32,8 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 - ``latency_ms`` (learned controller, per control step and instance, milliseconds):
   ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``
   (batched call time / chunk size), ``qp`` (per-instance planning: its share of the batched
-  cost linearisation, Riccati terminal and condensing, plus its OSQP solve),
+  cost linearisation, Riccati terminal and condensing, plus its OSQP solves, all SQP
+  iterations of the step together),
   ``total_single`` (identify_single + qp of the single-instance probe); each
   ``{"median", "p95"}``
 - ``png`` (str or null): the figure written (return histograms, θ(t) traces)
@@ -40,6 +41,9 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   its metrics and the first ``rrd_episodes`` episodes' θ, θ̇, torque and stage cost
   (paths in :mod:`vcnode.recording.layout`, ``/eval/control``)
 - ``config``: the :class:`ControlEvalConfig` used, field by field
+- ``controller``: the learned controller's full
+  :class:`~vcnode.mpc.controllers.LatentMPCConfig` (``--mpc`` options over the defaults of the
+  code that ran), or null without ``vcnode``
 """
 
 from __future__ import annotations
@@ -123,14 +127,22 @@ def _predictor(path: str):
     return _MODEL_CACHE[path]
 
 
+def _mpc_config(cfg: ControlEvalConfig):
+    """The learned controller's config: ``controller_options`` over the defaults, with the
+    evaluation's horizon and history; ``ValueError`` for a bad option."""
+    from vcnode.mpc.controllers import mpc_config
+
+    if {"horizon", "history"} & set(cfg.controller_options):
+        raise ValueError("set the horizon with ControlEvalConfig.horizon, not controller_options")
+    return mpc_config(dict(cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps))
+
+
 def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
     """Build controller ``name`` for instances with ``params (E, 3)``."""
     if name == "vcnode":
-        from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+        from vcnode.mpc.controllers import LatentMPCController
 
-        return LatentMPCController(
-            _predictor(cfg.model), LatentMPCConfig(horizon=cfg.horizon, history=cfg.excitation_steps, **cfg.controller_options)
-        )
+        return LatentMPCController(_predictor(cfg.model), _mpc_config(cfg))
     if name == "ilqr":
         from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
 
@@ -223,7 +235,8 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
 
         check_eval_path(cfg.rrd)  # RecordingError (a ValueError) before any work
     if "vcnode" in cfg.controllers:
-        _predictor(cfg.model)  # fail early with the checkpoint's own message
+        _mpc_config(cfg)  # fail early on a bad option,
+        _predictor(cfg.model)  # and with the checkpoint's own message
     t_start = time.perf_counter()
     system = get_system(cfg.system)
     N = cfg.instances
@@ -317,6 +330,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         "png": png,
         "rrd": cfg.rrd or None,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
+        "controller": asdict(_mpc_config(cfg)) if "vcnode" in cfg.controllers else None,
     }
     if cfg.rrd:
         from vcnode.recording.log_eval import record_control_eval

@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import multiprocessing as mp
 import shlex
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -110,22 +110,14 @@ class CollectConfig:
     def controller_config(self):
         """The :class:`~vcnode.mpc.controllers.LatentMPCConfig` that controls; raises
         :class:`DatasetError` for an unknown or badly typed setting in ``mpc``."""
-        from vcnode.mpc.controllers import LatentMPCConfig
+        from vcnode.mpc.controllers import mpc_config
 
-        kinds = {f.name: f.type for f in fields(LatentMPCConfig) if f.type in ("int", "float", "str", "bool")}
-        kinds.pop("horizon"), kinds.pop("history")
-        for key, value in self.mpc.items():
-            if key not in kinds:
-                raise DatasetError(f"unknown MPC setting {key!r}; choose from {', '.join(sorted(kinds))}")
-            ok = {"int": isinstance(value, int) and not isinstance(value, bool), "bool": isinstance(value, bool),
-                  "float": isinstance(value, (int, float)) and not isinstance(value, bool),
-                  "str": isinstance(value, str)}[kinds[key]]
-            if not ok:
-                raise DatasetError(f"MPC setting {key} must be {kinds[key]}, got {value!r}")
+        if {"horizon", "history"} & set(self.mpc):
+            raise DatasetError("set the horizon and history with CollectConfig.horizon / excitation_steps, not mpc")
         try:
-            return LatentMPCConfig(horizon=self.horizon, history=self.excitation_steps, **self.mpc)
+            return mpc_config(dict(self.mpc, horizon=self.horizon, history=self.excitation_steps))
         except ValueError as exc:
-            raise DatasetError(f"bad MPC settings: {exc}") from None
+            raise DatasetError(str(exc)) from None
 
 
 class NoisyController:

@@ -51,7 +51,7 @@ and the single-instance ``act(obs_history (N,dx), u_history (N,du), obs (dx,)) -
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Protocol
 
 import numpy as np
@@ -129,6 +129,25 @@ class LatentMPCConfig:
             raise ValueError(f"offset_model must be 'input' or 'latent', got {self.offset_model!r}")
         if self.sqp_iterations < 1 or self.horizon < 1 or self.history < 1:
             raise ValueError("horizon, history and sqp_iterations must be at least 1")
+
+
+def mpc_config(settings: dict) -> LatentMPCConfig:
+    """:class:`LatentMPCConfig` with ``settings`` (name -> int, float, bool or str) over the
+    defaults; raises ``ValueError`` naming an unknown or badly typed setting."""
+    kinds = {f.name: f.type for f in fields(LatentMPCConfig) if f.type in ("int", "float", "str", "bool")}
+    for key, value in settings.items():
+        if key not in kinds:
+            raise ValueError(f"unknown MPC setting {key!r}; choose from {', '.join(sorted(kinds))}")
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = {"int": number and float(value).is_integer(), "float": number, "bool": isinstance(value, bool),
+              "str": isinstance(value, str)}[kinds[key]]
+        if not ok:
+            raise ValueError(f"MPC setting {key} must be {kinds[key]}, got {value!r}")
+    typed = {k: int(v) if kinds[k] == "int" else float(v) if kinds[k] == "float" else v for k, v in settings.items()}
+    try:
+        return LatentMPCConfig(**typed)
+    except ValueError as exc:
+        raise ValueError(f"bad MPC settings: {exc}") from None
 
 
 @dataclass
@@ -384,4 +403,4 @@ def _no_plan(prev: np.ndarray | None, H: int, nu: int) -> np.ndarray:
     return np.zeros((H, nu)) if prev is None else prev
 
 
-__all__ = ["LatentMPCConfig", "LatentMPCController", "StepInfo", "context_excitation"]
+__all__ = ["LatentMPCConfig", "LatentMPCController", "StepInfo", "context_excitation", "mpc_config"]
