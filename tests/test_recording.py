@@ -221,6 +221,11 @@ def test_closed_loop_plans_and_cost_are_logged_per_step(recorded, mpc_result):
     np.testing.assert_allclose(cost, r.costs)
     _, total = _series(store, L.MPC_COST_TOTAL, L.MPC_STEP)
     np.testing.assert_allclose(total, r.running_cost)
+    # the same plots on ``step``, the timeline the viewer opens on, so the MPC tab is not empty
+    for path, expected in ((L.MPC_THETA, r.states[:, 0]), (L.MPC_TORQUE, r.torques[:, 0]), (L.MPC_COST, r.costs)):
+        on_step, values = _series(store, path, L.STEP)
+        np.testing.assert_array_equal(on_step, np.arange(len(expected)))
+        np.testing.assert_allclose(values, expected)
     # a plan at every controlled step (none during the 30 excitation steps)
     steps, strips = _column(store, L.MPC_PLAN_THETA, "LineStrips3D:strips", L.MPC_STEP)
     np.testing.assert_array_equal(steps, np.arange(r.excitation_steps, 36))

@@ -4,8 +4,9 @@ Left: the 3D pendulum (true, predicted, closed loop), the MuJoCo camera and the 
 Right, in tabs: *Identification* (θ, θ̇ and torque over the window and the prediction),
 *Eigenvalues* (complex plane with the unit circle) and *MPC* (closed-loop θ, torque, cost
 and the plan made at the current step). Views read the paths of
-:mod:`vcnode.recording.layout`; time series views follow the active timeline, so the
-identification plots live on ``step`` and the MPC plots on ``mpc_step``.
+:mod:`vcnode.recording.layout`; time series views follow the active timeline: the
+identification plots live on ``step``, the MPC plots on ``mpc_step`` and ``step`` (so they show
+on the timeline a recording opens on); the MPC plan and pose follow ``mpc_step`` only.
 """
 
 from __future__ import annotations

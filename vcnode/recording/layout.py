@@ -15,6 +15,9 @@ the pendulum):
   ``t0`` so the runs sit side by side on the axis.
 - ``mpc_step`` (:data:`MPC_STEP`): the closed loop. Step ``k`` holds the state at which
   the controller acts, its plan and the torque it applies; step ``k+1`` holds the result.
+  ² The closed-loop plots (``/plots/mpc/*``) are on ``step`` too, at the same values, so the
+  MPC tab shows them while the time panel is on ``step`` (a Rerun view follows the active
+  timeline); the poses, plans and summary are on ``mpc_step`` only.
 
 Per-run data that does not change along a run (rod length, eigenvalues, parameters) is
 logged at the run's first step (``t0`` or ``m0``), so it stays visible for the whole run and
@@ -47,11 +50,11 @@ entity path                                 archetype              meaning      
 ``/eigenvalues/identified``                 Points2D               λ of A_d (re, im)          step (t0)
 ``/eigenvalues/samples``                    Points2D               λ of posterior samples     step (t0)
 ``/eigenvalues/reference``                  Points2D               exp(±i ω_true dt)          step (t0)
-``/plots/mpc/theta``                        Scalars                closed-loop θ (rad)        mpc_step
-``/plots/mpc/theta_dot``                    Scalars                closed-loop θ̇ (rad/s)      mpc_step
-``/plots/mpc/torque``                       Scalars                applied torque (N·m)       mpc_step
-``/plots/mpc/cost``                         Scalars                stage cost                 mpc_step
-``/plots/mpc/cost_total``                   Scalars                cumulative cost            mpc_step
+``/plots/mpc/theta``                        Scalars                closed-loop θ (rad)        mpc_step ²
+``/plots/mpc/theta_dot``                    Scalars                closed-loop θ̇ (rad/s)      mpc_step ²
+``/plots/mpc/torque``                       Scalars                applied torque (N·m)       mpc_step ²
+``/plots/mpc/cost``                         Scalars                stage cost                 mpc_step ²
+``/plots/mpc/cost_total``                   Scalars                cumulative cost            mpc_step ²
 ``/mpc/plan``                               ViewCoordinates        z up (plan plot frame)     static
 ``/mpc/plan/theta``                         LineStrips3D           plan θ vs steps ahead      mpc_step
 ``/mpc/plan/torque``                        LineStrips3D           plan τ vs steps ahead      mpc_step

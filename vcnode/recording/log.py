@@ -66,8 +66,11 @@ def _at(rec: rr.RecordingStream, timeline: str, step: int) -> None:
     rec.set_time(timeline, sequence=int(step))
 
 
-def _scalars(rec: rr.RecordingStream, path: str, timeline: str, steps: np.ndarray, values: np.ndarray) -> None:
-    rec.send_columns(path, indexes=[rr.TimeColumn(timeline, sequence=steps)],
+def _scalars(rec: rr.RecordingStream, path: str, timeline: str | tuple[str, ...], steps: np.ndarray,
+             values: np.ndarray) -> None:
+    """``values`` at ``steps`` on ``timeline`` (or on each of several timelines, same steps)."""
+    names = (timeline,) if isinstance(timeline, str) else timeline
+    rec.send_columns(path, indexes=[rr.TimeColumn(name, sequence=steps) for name in names],
                      columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
 
@@ -271,11 +274,14 @@ def log_mpc_closed_loop(rec: rr.RecordingStream, states, torques, costs, m0: int
     n = len(states) - 1
     torques = _vector("closed-loop torques", torques, n)
     costs = _vector("closed-loop costs", costs, n)
-    _scalars(rec, L.MPC_THETA, L.MPC_STEP, _steps(m0, n + 1), states[:, 0])
-    _scalars(rec, L.MPC_THETA_DOT, L.MPC_STEP, _steps(m0, n + 1), states[:, 1])
-    _scalars(rec, L.MPC_TORQUE, L.MPC_STEP, _steps(m0, n), torques)
-    _scalars(rec, L.MPC_COST, L.MPC_STEP, _steps(m0, n), costs)
-    _scalars(rec, L.MPC_COST_TOTAL, L.MPC_STEP, _steps(m0, n), np.cumsum(costs))
+    # the plots also carry ``step`` (same values), so the MPC tab is not empty while the time
+    # panel is on ``step``, the timeline a recording opens on
+    both = (L.MPC_STEP, L.STEP)
+    _scalars(rec, L.MPC_THETA, both, _steps(m0, n + 1), states[:, 0])
+    _scalars(rec, L.MPC_THETA_DOT, both, _steps(m0, n + 1), states[:, 1])
+    _scalars(rec, L.MPC_TORQUE, both, _steps(m0, n), torques)
+    _scalars(rec, L.MPC_COST, both, _steps(m0, n), costs)
+    _scalars(rec, L.MPC_COST_TOTAL, both, _steps(m0, n), np.cumsum(costs))
     log_pendulum_poses(rec, L.MPC_PENDULUM, states[:, 0], _steps(m0, n + 1), timeline=L.MPC_STEP)
 
 
