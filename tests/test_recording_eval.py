@@ -98,6 +98,7 @@ def test_control_recording_holds_the_capped_episodes_and_the_jsons_summary(contr
     assert static[f"{L.EVAL_CONTROL_CONFIG}:controllers"] == ",".join(CONTROLLERS)
     text = static[f"{L.EVAL_CONTROL_INFO}:TextDocument:text"]
     assert "| gym | vcnode |" in text and '"rrd_episodes": 2' in text
+    assert RrdReader(str(path)).blueprints(), "the evaluation layout is stored in the file"
 
 
 def test_each_recorded_episode_is_consistent_and_is_the_real_closed_loop(control_run):
@@ -193,6 +194,7 @@ def test_identify_recording_holds_the_rmse_table_and_the_windows(identify_run):
         assert static[f"{model}:rmse_{feature}"] == pytest.approx(value, abs=1e-12)
     np.testing.assert_allclose(np.asarray(static[f"{model}:rmse_per_step"]), out["models"][name]["rmse_per_step"])
     assert f"| {name} |" in static[f"{L.EVAL_IDENTIFY_INFO}:TextDocument:text"]
+    assert RrdReader(str(path)).blueprints(), "the benchmark layout is stored in the file"
     assert L.eval_window_truth(4, "theta") not in entities
     # the truth is the benchmark's held-out windows; the predictions reproduce the JSON's RMSE
     loaded = load_checkpoint(PENDULUM)

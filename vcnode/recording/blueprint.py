@@ -7,9 +7,14 @@ and the plan made at the current step). Views read the paths of
 :mod:`vcnode.recording.layout`; time series views follow the active timeline: the
 identification plots live on ``step``, the MPC plots on ``mpc_step`` and ``step`` (so they show
 on the timeline a recording opens on); the MPC plan and pose follow ``mpc_step`` only.
+
+The ``evaluate control --rrd`` and ``evaluate identify --rrd`` files get their own layouts
+(:func:`build_eval_control_blueprint`, :func:`build_eval_identify_blueprint`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import rerun.blueprint as rrb
 
@@ -60,5 +65,50 @@ def build_blueprint(timeline: str = L.STEP) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(scene, rrb.Tabs(identification, eigenvalues, mpc), column_shares=[2, 3]),
         rrb.TimePanel(timeline=timeline),
+        collapse_panels=False,
+    )
+
+
+def build_eval_control_blueprint(starts: Sequence[str], controllers: Sequence[str],
+                                 instances: Sequence[int]) -> rrb.Blueprint:
+    """Layout of an ``evaluate control --rrd`` file: the config and result table on the left;
+    on the right one tab per start set with, per controller, θ (rad) of the recorded
+    episodes (``instances``) over ``mpc_step``."""
+    tabs = []
+    for start in starts:
+        views = [
+            rrb.TimeSeriesView(
+                name=f"{controller}: θ (rad, not wrapped: upright at multiples of 2π)",
+                origin=L.eval_control_set(controller, start),
+                contents=[L.eval_episode(controller, start, int(i), "theta") for i in instances],
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
+            for controller in controllers
+        ]
+        tabs.append(rrb.Vertical(*views, name=f"{start} starts"))
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.TextDocumentView(name="Evaluation", origin=L.EVAL_CONTROL_INFO), rrb.Tabs(*tabs),
+                       column_shares=[2, 3]),
+        rrb.TimePanel(timeline=L.MPC_STEP),
+        collapse_panels=False,
+    )
+
+
+def build_eval_identify_blueprint(windows: int, features: Sequence[str]) -> rrb.Blueprint:
+    """Layout of an ``evaluate identify --rrd`` file: the config and RMSE table on the left;
+    on the right one tab per recorded window with, per observation feature, the truth and
+    every model's prediction over ``step``."""
+    tabs = []
+    for w in range(int(windows)):
+        views = [
+            rrb.TimeSeriesView(name=f"{feature}: truth and predictions", origin=f"{L.EVAL_IDENTIFY_WINDOWS}/{w}",
+                               contents=[f"{L.eval_window_feature(w, feature)}/**"])
+            for feature in features
+        ]
+        tabs.append(rrb.Vertical(*views, name=f"window {w}"))
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.TextDocumentView(name="Benchmark", origin=L.EVAL_IDENTIFY_INFO), rrb.Tabs(*tabs),
+                       column_shares=[2, 3]),
+        rrb.TimePanel(timeline=L.STEP),
         collapse_panels=False,
     )

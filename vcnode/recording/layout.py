@@ -221,6 +221,11 @@ def eval_identify_model(model: str) -> str:
     return f"{EVAL_IDENTIFY_MODELS}/{_part(model)}"
 
 
+def eval_window_feature(window: int, feature: str) -> str:
+    """``/eval/identify/windows/<window>/<feature>``: truth and predictions of one feature."""
+    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}"
+
+
 def eval_window_truth(window: int, feature: str) -> str:
     """``/eval/identify/windows/<window>/<feature>/truth``."""
     return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}/truth"

@@ -24,6 +24,7 @@ import numpy as np
 import rerun as rr
 
 from vcnode.recording import layout as L
+from vcnode.recording.blueprint import build_eval_control_blueprint, build_eval_identify_blueprint
 from vcnode.recording.session import RecordingError, check_output_path, close_recording
 
 APP_ID = "vcnode-evaluate"
@@ -62,16 +63,17 @@ def _scalar_fields(values: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def open_eval_recording(path: str | Path, name: str, recording_id: str | None = None) -> rr.RecordingStream:
+def open_eval_recording(path: str | Path, name: str, recording_id: str | None = None,
+                        blueprint=None) -> rr.RecordingStream:
     """A new recording streaming into ``path`` (checked by :func:`check_eval_path`), with no
-    log_tick/log_time timelines and no default blueprint (the viewer lays out the ``/eval``
-    tree itself)."""
+    log_tick/log_time timelines and ``blueprint`` (a ``rerun.blueprint.Blueprint``, see
+    :mod:`vcnode.recording.blueprint`) as its default layout, if given."""
     path = check_eval_path(path)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id or uuid.uuid4().hex)
     rec.set_log_tick_enabled(False)
     rec.set_log_time_enabled(False)
     try:
-        rec.save(path)
+        rec.save(path, default_blueprint=blueprint)
     except Exception as exc:  # e.g. permission denied after the check
         raise RecordingError(f"cannot write {str(path)!r}: {exc}") from exc
     rec.send_recording_name(name)
@@ -143,7 +145,11 @@ def record_control_eval(path: str | Path, result: Mapping[str, Any],
     each episode's ``outcome`` as ``return``, ``cadm``, ``strict``, ``instance`` and the
     parameters: Rerun keeps one type per value name, so not as ``success_*``). Returns the path."""
     path = check_eval_path(path)
-    rec = open_eval_recording(path, f"evaluate control {Path(str(result.get('model', ''))).name}")
+    starts = list(result["results"])
+    controllers = list(dict.fromkeys(c for per in result["results"].values() for c in per))
+    recorded = sorted({int(i) for ep in episodes.values() for i in np.asarray(ep["index"])})
+    rec = open_eval_recording(path, f"evaluate control {Path(str(result.get('model', ''))).name}",
+                              blueprint=build_eval_control_blueprint(starts, controllers, recorded))
     try:
         info = {k: v for k, v in result.items() if k not in ("results", "config")}
         log_eval_info(rec, L.EVAL_CONTROL_INFO, L.EVAL_CONTROL_CONFIG, "vcnode-app evaluate control",
@@ -229,7 +235,8 @@ def record_identify_eval(path: str | Path, result: Mapping[str, Any], windows_x,
     predictions ``predictions[name] (W, 30, dx)`` of ``x[31:61]``; ``params (W, P)`` the true
     parameters named ``param_names``. Returns the path."""
     path = check_eval_path(path)
-    rec = open_eval_recording(path, f"evaluate identify {Path(str(result.get('model', ''))).name}")
+    rec = open_eval_recording(path, f"evaluate identify {Path(str(result.get('model', ''))).name}",
+                              blueprint=build_eval_identify_blueprint(len(windows_x), result["features"]))
     try:
         config = {k: v for k, v in result.items() if k not in ("models", "rmse", "data")}
         config["data"] = result.get("data")
