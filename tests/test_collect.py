@@ -86,7 +86,7 @@ def test_controller_settings_are_recorded_and_change_the_episodes(collected):
     if collected.config["controller"]["sqp_iterations"] != 1:
         assert np.abs(one.u[:, 30:-1] - collected.u[:, 30:-1]).max() > 1e-3
     for bad, needle in (({"sqp": 2}, "unknown MPC setting"), ({"sqp_iterations": "two"}, "must be int"),
-                        ({"cost_mode": "magic"}, "cost_mode")):
+                        ({"cost_mode": "magic"}, "cost_mode"), ({"horizon": 10}, "set by the command")):
         with pytest.raises(DatasetError, match=needle):
             collect_dataset(small(mpc=bad), progress=False)
 

@@ -132,9 +132,7 @@ def _mpc_config(cfg: ControlEvalConfig):
     evaluation's horizon and history; ``ValueError`` for a bad option."""
     from vcnode.mpc.controllers import mpc_config
 
-    if {"horizon", "history"} & set(cfg.controller_options):
-        raise ValueError("set the horizon with ControlEvalConfig.horizon, not controller_options")
-    return mpc_config(dict(cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps))
+    return mpc_config(cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps)
 
 
 def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):

@@ -13,7 +13,7 @@ Per episode (``steps`` observations, as the generated files):
 - g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution), or,
   with ``min_gravity_torque`` > 0, from that distribution conditioned on the peak gravity
   torque ``m·g·l/2`` (N·m) being at least that (rejection sampling,
-  :func:`sample_heavy_params`): the heavy pendulums, 2-5 times the torque limit, are where
+  :func:`sample_heavy_params`): the heavy pendulums, 2.5 to 10 times the torque limit, are where
   the learned MPC fails, and random torques never bring them near upright;
 - start ``gym`` (θ ~ U(-π, π), θ̇ ~ U(-1, 1)), ``down`` (hanging at rest), or ``mixed``
   (each episode one of the two with probability 1/2);
@@ -106,16 +106,13 @@ class CollectConfig:
         parts += ["--out", out]
         return " ".join(shlex.quote(p) for p in parts)
 
-
     def controller_config(self):
         """The :class:`~vcnode.mpc.controllers.LatentMPCConfig` that controls; raises
         :class:`DatasetError` for an unknown or badly typed setting in ``mpc``."""
         from vcnode.mpc.controllers import mpc_config
 
-        if {"horizon", "history"} & set(self.mpc):
-            raise DatasetError("set the horizon and history with CollectConfig.horizon / excitation_steps, not mpc")
         try:
-            return mpc_config(dict(self.mpc, horizon=self.horizon, history=self.excitation_steps))
+            return mpc_config(self.mpc, horizon=self.horizon, history=self.excitation_steps)
         except ValueError as exc:
             raise DatasetError(str(exc)) from None
 

@@ -32,7 +32,7 @@ At every control step, for each instance:
    further steps (``terminal_doublings=4``), batched; only the learned model is used.
    Lift and solve run twice per step (``sqp_iterations=2``): the second linearisation is
    along the first solve's plan, not the shifted old one. Both matter for the heavy
-   pendulums (m·g·l/2 ≥ 6 N·m, 3 to 8 times the torque limit) that must be caught with
+   pendulums (m·g·l/2 ≥ 6 N·m, 3 to 10 times the torque limit) that must be caught with
    little speed to spare: on 150 such instances (gym starts) the CaDM-rule success went
    from 0.21 (one iteration, 4 terminal steps) to 0.39 (two iterations) and 0.45 (both); on
    500 random instances (seed 7) from 76.6 to 83.6 % (gym) and the QP time per step
@@ -131,9 +131,12 @@ class LatentMPCConfig:
             raise ValueError("horizon, history and sqp_iterations must be at least 1")
 
 
-def mpc_config(settings: dict) -> LatentMPCConfig:
-    """:class:`LatentMPCConfig` with ``settings`` (name -> int, float, bool or str) over the
-    defaults; raises ``ValueError`` naming an unknown or badly typed setting."""
+def mpc_config(settings: dict, **fixed) -> LatentMPCConfig:
+    """:class:`LatentMPCConfig` with ``settings`` (name -> int, float, bool or str, e.g. from
+    ``--mpc NAME=VALUE``) and the caller's ``fixed`` fields (e.g. ``horizon``, ``history``)
+    over the defaults; raises ``ValueError`` naming an unknown, badly typed or fixed setting."""
+    for key in set(settings) & set(fixed):
+        raise ValueError(f"MPC setting {key} is set by the command itself ({fixed[key]}), not by --mpc")
     kinds = {f.name: f.type for f in fields(LatentMPCConfig) if f.type in ("int", "float", "str", "bool")}
     for key, value in settings.items():
         if key not in kinds:
@@ -145,7 +148,7 @@ def mpc_config(settings: dict) -> LatentMPCConfig:
             raise ValueError(f"MPC setting {key} must be {kinds[key]}, got {value!r}")
     typed = {k: int(v) if kinds[k] == "int" else float(v) if kinds[k] == "float" else v for k, v in settings.items()}
     try:
-        return LatentMPCConfig(**typed)
+        return LatentMPCConfig(**typed, **fixed)
     except ValueError as exc:
         raise ValueError(f"bad MPC settings: {exc}") from None
 
