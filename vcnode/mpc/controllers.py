@@ -135,8 +135,9 @@ def mpc_config(settings: dict, **fixed) -> LatentMPCConfig:
     """:class:`LatentMPCConfig` with ``settings`` (name -> int, float, bool or str, e.g. from
     ``--mpc NAME=VALUE``) and the caller's ``fixed`` fields (e.g. ``horizon``, ``history``)
     over the defaults; raises ``ValueError`` naming an unknown, badly typed or fixed setting."""
-    for key in set(settings) & set(fixed):
-        raise ValueError(f"MPC setting {key} is set by the command itself ({fixed[key]}), not by --mpc")
+    clash = sorted(set(settings) & set(fixed))
+    if clash:
+        raise ValueError(f"MPC setting {clash[0]} is set by the command itself ({fixed[clash[0]]}), not by --mpc")
     kinds = {f.name: f.type for f in fields(LatentMPCConfig) if f.type in ("int", "float", "str", "bool")}
     for key, value in settings.items():
         if key not in kinds:

@@ -86,12 +86,7 @@ def build_eval_control_blueprint(starts: Sequence[str], controllers: Sequence[st
             for controller in controllers
         ]
         tabs.append(rrb.Vertical(*views, name=f"{start} starts"))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.TextDocumentView(name="Evaluation", origin=L.EVAL_CONTROL_INFO), rrb.Tabs(*tabs),
-                       column_shares=[2, 3]),
-        rrb.TimePanel(timeline=L.MPC_STEP),
-        collapse_panels=False,
-    )
+    return _eval_layout("Evaluation", L.EVAL_CONTROL_INFO, tabs, L.MPC_STEP)
 
 
 def build_eval_identify_blueprint(windows: int, features: Sequence[str]) -> rrb.Blueprint:
@@ -106,9 +101,13 @@ def build_eval_identify_blueprint(windows: int, features: Sequence[str]) -> rrb.
             for feature in features
         ]
         tabs.append(rrb.Vertical(*views, name=f"window {w}"))
+    return _eval_layout("Benchmark", L.EVAL_IDENTIFY_INFO, tabs, L.STEP)
+
+
+def _eval_layout(title: str, info_path: str, tabs: list, timeline: str) -> rrb.Blueprint:
+    """The text document at ``info_path`` on the left, ``tabs`` on the right, the time panel on ``timeline``."""
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.TextDocumentView(name="Benchmark", origin=L.EVAL_IDENTIFY_INFO), rrb.Tabs(*tabs),
-                       column_shares=[2, 3]),
-        rrb.TimePanel(timeline=L.STEP),
+        rrb.Horizontal(rrb.TextDocumentView(name=title, origin=info_path), rrb.Tabs(*tabs), column_shares=[2, 3]),
+        rrb.TimePanel(timeline=timeline),
         collapse_panels=False,
     )

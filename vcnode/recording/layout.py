@@ -228,12 +228,12 @@ def eval_window_feature(window: int, feature: str) -> str:
 
 def eval_window_truth(window: int, feature: str) -> str:
     """``/eval/identify/windows/<window>/<feature>/truth``."""
-    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}/truth"
+    return f"{eval_window_feature(window, feature)}/truth"
 
 
 def eval_window_prediction(window: int, feature: str, model: str) -> str:
     """``/eval/identify/windows/<window>/<feature>/prediction/<model>``."""
-    return f"{EVAL_IDENTIFY_WINDOWS}/{int(window)}/{_part(feature)}/prediction/{_part(model)}"
+    return f"{eval_window_feature(window, feature)}/prediction/{_part(model)}"
 
 
 def eval_window_params(window: int) -> str:

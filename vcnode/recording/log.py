@@ -66,10 +66,11 @@ def _at(rec: rr.RecordingStream, timeline: str, step: int) -> None:
     rec.set_time(timeline, sequence=int(step))
 
 
-def _scalars(rec: rr.RecordingStream, path: str, timeline: str | tuple[str, ...], steps: np.ndarray,
-             values: np.ndarray) -> None:
-    """``values`` at ``steps`` on ``timeline`` (or on each of several timelines, same steps)."""
+def log_scalars(rec: rr.RecordingStream, path: str, timeline: str | tuple[str, ...], steps: np.ndarray,
+                values: np.ndarray) -> None:
+    """``values`` at integer ``steps`` on ``timeline`` (or on each of several timelines, same steps)."""
     names = (timeline,) if isinstance(timeline, str) else timeline
+    steps = np.asarray(steps, dtype=np.int64)
     rec.send_columns(path, indexes=[rr.TimeColumn(name, sequence=steps) for name in names],
                      columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
@@ -134,15 +135,15 @@ def log_window(rec: rr.RecordingStream, theta, theta_dot, torque, t0: int = 0) -
     theta_dot = _vector("window theta_dot", theta_dot, n)
     torque = _vector("window torque", torque, n)
     steps = _steps(t0, n)
-    _scalars(rec, L.series(L.THETA, L.WINDOW_ROLE), L.STEP, steps, theta)
-    _scalars(rec, L.series(L.THETA_DOT, L.WINDOW_ROLE), L.STEP, steps, theta_dot)
-    _scalars(rec, L.series(L.TORQUE, L.WINDOW_ROLE), L.STEP, steps, torque)
+    log_scalars(rec, L.series(L.THETA, L.WINDOW_ROLE), L.STEP, steps, theta)
+    log_scalars(rec, L.series(L.THETA_DOT, L.WINDOW_ROLE), L.STEP, steps, theta_dot)
+    log_scalars(rec, L.series(L.TORQUE, L.WINDOW_ROLE), L.STEP, steps, torque)
 
 
 def log_future_controls(rec: rr.RecordingStream, torque, t0: int = 0, window: int = L.WINDOW) -> None:
     """Future controls τ (H,) or (H, 1) N·m at steps ``t0+N .. t0+N+H-1`` (applied at x0 first)."""
     torque = _vector("future torque", torque)
-    _scalars(rec, L.series(L.TORQUE, L.FUTURE_ROLE), L.STEP, _steps(t0 + window, len(torque)), torque)
+    log_scalars(rec, L.series(L.TORQUE, L.FUTURE_ROLE), L.STEP, _steps(t0 + window, len(torque)), torque)
 
 
 def log_truth(rec: rr.RecordingStream, state0, truth_state, t0: int = 0, window: int = L.WINDOW) -> None:
@@ -155,8 +156,8 @@ def log_truth(rec: rr.RecordingStream, state0, truth_state, t0: int = 0, window:
         raise ValueError(f"truth states must be (H, 2) of (θ, θ̇), got {truth.shape}")
     states = np.concatenate([state0[None], truth])
     steps = _steps(t0 + window, len(states))
-    _scalars(rec, L.series(L.THETA, L.TRUTH_ROLE), L.STEP, steps, states[:, 0])
-    _scalars(rec, L.series(L.THETA_DOT, L.TRUTH_ROLE), L.STEP, steps, states[:, 1])
+    log_scalars(rec, L.series(L.THETA, L.TRUTH_ROLE), L.STEP, steps, states[:, 0])
+    log_scalars(rec, L.series(L.THETA_DOT, L.TRUTH_ROLE), L.STEP, steps, states[:, 1])
 
 
 def log_prediction(rec: rr.RecordingStream, theta0: float, mean_obs, samples_obs=None, t0: int = 0,
@@ -167,8 +168,8 @@ def log_prediction(rec: rr.RecordingStream, theta0: float, mean_obs, samples_obs
     mean = _obs("prediction mean", mean_obs, 2)
     steps = _steps(t0 + window + 1, len(mean))
     theta = angle_from_obs(mean, theta0)
-    _scalars(rec, L.series(L.THETA, L.MEAN_ROLE), L.STEP, steps, theta)
-    _scalars(rec, L.series(L.THETA_DOT, L.MEAN_ROLE), L.STEP, steps, mean[:, 2])
+    log_scalars(rec, L.series(L.THETA, L.MEAN_ROLE), L.STEP, steps, theta)
+    log_scalars(rec, L.series(L.THETA_DOT, L.MEAN_ROLE), L.STEP, steps, mean[:, 2])
     if samples_obs is not None:
         samples = _obs("prediction samples", samples_obs, 3)
         if samples.shape[1] != len(mean):
@@ -179,7 +180,7 @@ def log_prediction(rec: rr.RecordingStream, theta0: float, mean_obs, samples_obs
                 path = L.sample_series(quantity, k)
                 rec.log(path, rr.SeriesLines(colors=[SAMPLE_COLOR], widths=[1.0], names=[f"sample {k}"]),
                         static=True)
-                _scalars(rec, path, L.STEP, steps, values)
+                log_scalars(rec, path, L.STEP, steps, values)
     return theta
 
 
@@ -277,11 +278,11 @@ def log_mpc_closed_loop(rec: rr.RecordingStream, states, torques, costs, m0: int
     # the plots also carry ``step`` (same values), so the MPC tab is not empty while the time
     # panel is on ``step``, the timeline a recording opens on
     both = (L.MPC_STEP, L.STEP)
-    _scalars(rec, L.MPC_THETA, both, _steps(m0, n + 1), states[:, 0])
-    _scalars(rec, L.MPC_THETA_DOT, both, _steps(m0, n + 1), states[:, 1])
-    _scalars(rec, L.MPC_TORQUE, both, _steps(m0, n), torques)
-    _scalars(rec, L.MPC_COST, both, _steps(m0, n), costs)
-    _scalars(rec, L.MPC_COST_TOTAL, both, _steps(m0, n), np.cumsum(costs))
+    log_scalars(rec, L.MPC_THETA, both, _steps(m0, n + 1), states[:, 0])
+    log_scalars(rec, L.MPC_THETA_DOT, both, _steps(m0, n + 1), states[:, 1])
+    log_scalars(rec, L.MPC_TORQUE, both, _steps(m0, n), torques)
+    log_scalars(rec, L.MPC_COST, both, _steps(m0, n), costs)
+    log_scalars(rec, L.MPC_COST_TOTAL, both, _steps(m0, n), np.cumsum(costs))
     log_pendulum_poses(rec, L.MPC_PENDULUM, states[:, 0], _steps(m0, n + 1), timeline=L.MPC_STEP)
 
 

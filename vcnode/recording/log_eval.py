@@ -25,6 +25,7 @@ import rerun as rr
 
 from vcnode.recording import layout as L
 from vcnode.recording.blueprint import build_eval_control_blueprint, build_eval_identify_blueprint
+from vcnode.recording.log import log_scalars
 from vcnode.recording.session import RecordingError, check_output_path, close_recording
 
 APP_ID = "vcnode-evaluate"
@@ -90,11 +91,6 @@ def log_eval_info(rec: rr.RecordingStream, info_path: str, config_path: str, tit
     rec.log(info_path, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def _scalars(rec: rr.RecordingStream, path: str, timeline: str, steps: np.ndarray, values: np.ndarray) -> None:
-    rec.send_columns(path, indexes=[rr.TimeColumn(timeline, sequence=np.asarray(steps, dtype=np.int64))],
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
-
-
 # -- control -------------------------------------------------------------------------------------
 def log_control_episode(rec: rr.RecordingStream, controller: str, start: str, instance: int, states, torques,
                         costs, outcome: Mapping[str, float | int | bool] | None = None) -> None:
@@ -112,7 +108,7 @@ def log_control_episode(rec: rr.RecordingStream, controller: str, start: str, in
                          f"{torques.shape}, {costs.shape}")
     for quantity, steps, values in (("theta", np.arange(T + 1), states[:, 0]), ("theta_dot", np.arange(T + 1), states[:, 1]),
                                     ("torque", np.arange(T), torques), ("cost", np.arange(T), costs)):
-        _scalars(rec, L.eval_episode(controller, start, instance, quantity), L.MPC_STEP, steps, values)
+        log_scalars(rec, L.eval_episode(controller, start, instance, quantity), L.MPC_STEP, steps, values)
     if outcome:
         rec.log(L.eval_episode(controller, start, instance, "outcome"), rr.AnyValues(**dict(outcome)), static=True)
 
@@ -191,7 +187,7 @@ def log_identify_window(rec: rr.RecordingStream, window: int, features: Sequence
         c, s = features.index("cos_theta"), features.index("sin_theta")
         series["theta"] = np.unwrap(np.arctan2(truth[:, s], truth[:, c]))
     for feature, values in series.items():
-        _scalars(rec, L.eval_window_truth(window, feature), L.STEP, np.arange(len(values)), values)
+        log_scalars(rec, L.eval_window_truth(window, feature), L.STEP, np.arange(len(values)), values)
     for model, pred in predictions.items():
         pred = np.asarray(pred, dtype=np.float64)
         if pred.ndim != 2 or pred.shape[1] != len(features):
@@ -203,7 +199,7 @@ def log_identify_window(rec: rr.RecordingStream, window: int, features: Sequence
             anchor = series["theta"][context]
             out["theta"] = theta + 2 * np.pi * np.round((anchor - theta[0]) / (2 * np.pi))
         for feature, values in out.items():
-            _scalars(rec, L.eval_window_prediction(window, feature, model), L.STEP, steps, values)
+            log_scalars(rec, L.eval_window_prediction(window, feature, model), L.STEP, steps, values)
     if params:
         rec.log(L.eval_window_params(window), rr.AnyValues(**{k: float(v) for k, v in params.items()}), static=True)
 
