@@ -71,6 +71,19 @@ def test_short_training_lowers_validation_loss(spiral_file, tmp_path):
         assert (result.last_dir / name).is_file(), name
 
 
+def test_keep_every_keeps_a_loadable_snapshot_every_k_epochs(spiral_file, tmp_path):
+    result = train(small_config(keep_every=2), [spiral_file], tmp_path / "k", show_progress=False, log=lambda m: None)
+    kept = sorted(p.name for p in (tmp_path / "k").glob("epoch-*"))
+    assert kept == ["epoch-002", "epoch-004"]
+    snap = load_checkpoint(tmp_path / "k" / "epoch-002")
+    assert snap.card["training"]["epochs"] == 2 and not (tmp_path / "k" / "epoch-002" / "optimizer.safetensors").exists()
+    last = load_checkpoint(result.last_dir).model.state_dict()
+    four = load_checkpoint(tmp_path / "k" / "epoch-004").model.state_dict()
+    assert all(torch.equal(last[k], four[k]) for k in last)
+    with pytest.raises(ValueError, match="keep_every"):
+        small_config(keep_every=-1).validate()
+
+
 def test_resume_continues_exactly_from_the_saved_step(spiral_file, tmp_path):
     # constant schedules, so a run split in two must equal the uninterrupted run bit for bit
     flat = dict(steps_per_epoch=6, lr_final=1e-3, warmup_steps=0, tf_start=0.3, tf_end=0.3, kl_warmup=0.0)

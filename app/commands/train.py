@@ -5,7 +5,7 @@ Example: ``vcnode-app train --system pendulum --model vcnodeti --data data/pendu
 checkpoint on more data with ``--init-from DIR``. ``--data`` may be given several times
 (files of the same system and episode length). Writes
 ``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
-``last/`` also holds the optimiser state). Bad arguments print one ``error: ...`` line and
+``last/`` also holds the optimiser state; ``--keep-every N`` adds ``OUT/epoch-NNN/`` every N epochs). Bad arguments print one ``error: ...`` line and
 exit 1.
 """
 
@@ -41,6 +41,8 @@ def register(cli: typer.Typer) -> None:
         threads: int = typer.Option(1, help="torch threads (1 is fastest on a loaded 2-core machine)."),
         init_from: Optional[str] = typer.Option(None, "--init-from", help="Fine-tune the checkpoint in this directory "
                                                 "(same kind; its normalisation; lr 3e-4 and no teacher forcing unless set)."),
+        keep_every: int = typer.Option(0, "--keep-every", help="Also keep a checkpoint every N epochs in OUT/epoch-NNN/ "
+                                       "(to choose one afterwards by control success); 0 = only best/ and last/."),
         resume: bool = typer.Option(False, "--resume", help="Continue from OUT/last/ (its settings; --epochs/--minutes extend)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a tqdm progress bar."),
     ) -> None:
@@ -72,7 +74,7 @@ def register(cli: typer.Typer) -> None:
         if latent_dim is not None and "latent_dim" not in fields:
             fail(f"model {model!r} has no latent size to set; drop --latent-dim")
         overrides = dict(epochs=epochs, steps_per_epoch=steps_per_epoch, minutes=minutes, seed=seed,
-                         batch_size=batch_size, lr=lr, threads=threads)
+                         batch_size=batch_size, lr=lr, threads=threads, keep_every=keep_every)
         if latent_dim is not None:
             overrides["model_overrides"] = dict(latent_dim=latent_dim)
         if init_from is not None:

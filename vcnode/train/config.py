@@ -66,6 +66,10 @@ class TrainConfig:
     minutes: float | None = None
     """Wall-clock budget of the whole run in minutes (all resumed sessions together); when it is
     used up training stops after the current step, validates and saves. None = no budget."""
+    keep_every: int = 0
+    """Also save the model every ``keep_every`` epochs to ``OUT/epoch-NNN/`` (weights, config and
+    card, no optimiser state), so a checkpoint can be chosen afterwards by a measure the training
+    does not see (closed-loop control success); 0 = only ``best/`` and ``last/``."""
     seed: int = 0
     """Seed of every draw: torch and numpy global seeds, the split, batches, loss noise."""
     threads: int = 1
@@ -92,6 +96,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.threads > 2:
             raise ValueError(f"threads must be 1 or 2 on this shared machine, got {self.threads}")
+        if not (isinstance(self.keep_every, int) and not isinstance(self.keep_every, bool) and self.keep_every >= 0):
+            raise ValueError(f"keep_every must be a non-negative integer, got {self.keep_every!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not (self.lr > 0 and self.lr_final >= 0):

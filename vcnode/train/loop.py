@@ -46,6 +46,11 @@ from vcnode.train.data import TrainData, fixed_windows, load_training_data, samp
 from vcnode.train.resume import TrainState, load_training_state, read_train_state, save_training_state
 
 BEST, LAST = "best", "last"
+
+
+def kept_name(epoch: int) -> str:
+    """Directory name of the snapshot kept after ``epoch`` (``keep_every``): ``epoch-007``."""
+    return f"epoch-{int(epoch):03d}"
 #: give up after this many consecutive non-finite losses
 MAX_BAD_STEPS = 50
 
@@ -356,6 +361,8 @@ def train(
         save_training_state(last_dir, optimizer, state, extra, rngs)
         if improved or not (best_dir / "weights.safetensors").exists():
             save_checkpoint(best_dir, model, data.normalizer(), card, system=data.system)
+        if config.keep_every and state.epoch % config.keep_every == 0:
+            save_checkpoint(out / kept_name(state.epoch), model, data.normalizer(), card, system=data.system)
         say(f"epoch {state.epoch} step {state.step} {state.elapsed_s:.0f}s: train loss {running.get('loss', float('nan')):.5f} "
             f"recon {running.get('recon', float('nan')):.5f} | val loss {val['loss']:.5f} recon {val['recon']:.5f} "
             f"kl {val['kl']:.3f} rmse {val['rmse']:.5f}{' *' if improved else ''}")
@@ -417,5 +424,5 @@ def train(
     return TrainResult(best_dir, last_dir, state, stopped_by)
 
 
-__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "learning_rate", "needs_params",
+__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "kept_name", "learning_rate", "needs_params",
            "progress", "resolve_kind", "teacher_forcing", "train", "validate"]
