@@ -5,8 +5,8 @@ Example: ``vcnode-app train --system pendulum --model vcnodeti --data data/pendu
 checkpoint on more data with ``--init-from DIR``. ``--data`` may be given several times
 (files of the same system and episode length). Writes
 ``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
-``last/`` also holds the optimiser state; ``--keep-every N`` adds ``OUT/epoch-NNN/`` every N epochs). Bad arguments print one ``error: ...`` line and
-exit 1.
+``last/`` also holds the optimiser state; ``--keep-every N`` adds ``OUT/epoch-NNN/`` every N
+epochs). Bad arguments print one ``error: ...`` line and exit 1.
 """
 
 from __future__ import annotations

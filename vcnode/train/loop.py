@@ -46,13 +46,13 @@ from vcnode.train.data import TrainData, fixed_windows, load_training_data, samp
 from vcnode.train.resume import TrainState, load_training_state, read_train_state, save_training_state
 
 BEST, LAST = "best", "last"
+#: give up after this many consecutive non-finite losses
+MAX_BAD_STEPS = 50
 
 
 def kept_name(epoch: int) -> str:
     """Directory name of the snapshot kept after ``epoch`` (``keep_every``): ``epoch-007``."""
     return f"epoch-{int(epoch):03d}"
-#: give up after this many consecutive non-finite losses
-MAX_BAD_STEPS = 50
 
 
 class TrainError(Exception):
