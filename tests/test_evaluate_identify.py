@@ -83,6 +83,7 @@ def test_identify_cli_prints_json_with_the_documented_keys():
     (["identify", "--model", "/nonexistent/model"], "no checkpoint"),
     (["identify", "--model", str(SPIRAL), "--episodes", "0"], "episodes must be"),
     (["identify", "--model", str(SPIRAL), "--solvers", "leapfrog"], "unknown solver"),
+    (["identify", "--model", str(SPIRAL), "--baselines", "cnode"], "no baseline 'cnode'"),
 ])
 def test_identify_cli_bad_arguments_fail_with_one_line(args, needle):
     r = run_cli(*args)

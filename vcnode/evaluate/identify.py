@@ -90,11 +90,14 @@ def resolve_checkpoint(path: str | Path) -> Path:
 def discover_baselines(main: Path, loaded: Loaded, models_dir: Path = ASSETS_MODELS,
                        select: Sequence[str] | None = None) -> list[Path]:
     """Checkpoints under ``models_dir`` for the same system family and observation size as the
-    main one, other than it. ``select``: kinds or folder names to keep (None = all)."""
-    if not models_dir.is_dir():
-        return []
+    main one, other than it. ``select``: kinds or folder names to keep (None = all); a name
+    that matches none of them raises ``BenchmarkError`` (a typo must not drop a baseline silently)."""
     wanted = None if select is None else {s.replace("-", "_") for s in select}
-    found = []
+    if not models_dir.is_dir():
+        if wanted:
+            raise BenchmarkError(f"no baselines folder {models_dir} to look for {', '.join(sorted(select))} in")
+        return []
+    found, matched = [], set()
     for cfg in sorted(models_dir.glob("*/config.json")):
         folder = cfg.parent
         if folder.resolve() == main.resolve():
@@ -107,9 +110,15 @@ def discover_baselines(main: Path, loaded: Loaded, models_dir: Path = ASSETS_MOD
             continue
         if int(other.model.config.obs_dim) != int(loaded.model.config.obs_dim):
             continue
-        if wanted is not None and other.kind.replace("-", "_") not in wanted and folder.name.replace("-", "_") not in wanted:
+        names = {other.kind.replace("-", "_"), folder.name.replace("-", "_")}
+        if wanted is not None and not names & wanted:
             continue
+        matched |= names
         found.append(folder)
+    missing = sorted(wanted - matched) if wanted else []
+    if missing:
+        raise BenchmarkError(f"no baseline {missing[0]!r} under {models_dir} for this model's system "
+                             "(give a model kind or a folder name there)")
     return found
 
 
