@@ -4,10 +4,11 @@ Validation RMSE does not rank checkpoints by what the explorer and ``evaluate co
 about (fine-tunes that lowered it made control worse), so this runs the learned latent MPC of
 every checkpoint given (a checkpoint directory, or a run directory: its ``epoch-*``, ``best``
 and ``last``) on the same instances, with the baseline (default: the shipped model) in the same
-run. Instances: g, m, l from the training distribution (``sample_params``, seed ``--seed``),
-Pendulum-v1 starts (``--start gym``) or hanging down, the documented 30-step excitation, 200
-steps, the default :class:`~vcnode.mpc.controllers.LatentMPCConfig`; the system is the batched
-``pendulum`` (the MuJoCo pendulum in ``compatible`` mode has the same equations).
+run. Instances: those of ``vcnode-app evaluate control --seed S`` (``draw_instances``: g, m, l
+from the training distribution, Pendulum-v1 starts with ``--start gym`` or hanging down, the
+documented 30-step excitation), 200 steps, the default
+:class:`~vcnode.mpc.controllers.LatentMPCConfig`, run by the evaluation's own ``run_task`` on
+the batched ``pendulum`` (the MuJoCo pendulum in ``compatible`` mode has the same equations).
 
 Columns: ``val_rmse`` (from the card), CaDM-rule and strict success over all instances and
 split into heavy (m·g·l/2 ≥ 6 N·m, 3x the torque limit and more: where the learned controller
@@ -45,32 +46,26 @@ def checkpoints(paths: list[str]) -> list[Path]:
 
 
 def evaluate(args: tuple[str, int, int, str]) -> dict:
-    """One checkpoint on the instances of ``seed`` -> metrics (runs in a worker process)."""
+    """One checkpoint on the instances of ``evaluate control --seed seed`` -> metrics (in a worker)."""
     path, n, seed, start = args
     import torch
 
     torch.set_num_threads(1)
-    from vcnode.data.randomize import sample_params
-    from vcnode.evaluate.control import success_cadm, success_strict
-    from vcnode.models.predictor import Predictor
-    from vcnode.mpc.closed_loop import excitation_actions, run_batch
-    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
-    from vcnode.systems.pendulum import Pendulum
+    from vcnode.evaluate.control import ControlEvalConfig, draw_instances, run_task
+    from vcnode.systems import get_system
 
-    system = Pendulum()
-    params = sample_params(system, n, np.random.default_rng(seed))
-    state0 = system.initial_state(np.random.default_rng(seed + 1), n, start)
-    excitation = excitation_actions(seed + 2, n)
-    predictor = Predictor.load(path)
+    cfg = ControlEvalConfig(model=path, instances=n, seed=seed, system="pendulum", controllers=("vcnode",),
+                            starts=(start,))
+    params, starts, excitation = draw_instances(get_system(cfg.system), n, seed, cfg.excitation_steps)
     t0 = time.perf_counter()
-    ep = run_batch(system, params, state0, LatentMPCController(predictor, LatentMPCConfig()), steps=200,
-                   excitation=excitation, history=30)
-    cadm, strict = success_cadm(ep.theta), success_strict(ep.theta, ep.state[..., 1])
+    out = run_task(dict(cfg=cfg, start=start, controller="vcnode", index=np.arange(n), params=params,
+                        state0=starts[start], excitation=excitation))
+    cadm, strict = out["cadm"], out["strict"]
     heavy = params.prod(axis=1) / 2 >= HEAVY_TORQUE
     card = json.loads((Path(path) / "card.json").read_text())
     return dict(path=path, val_rmse=(card.get("metrics") or {}).get("val_rmse"), cadm=cadm.mean(), strict=strict.mean(),
                 heavy_cadm=cadm[heavy].mean(), light_cadm=cadm[~heavy].mean(), heavy_strict=strict[heavy].mean(),
-                light_strict=strict[~heavy].mean(), n_heavy=int(heavy.sum()), ret=ep.returns.mean(),
+                light_strict=strict[~heavy].mean(), n_heavy=int(heavy.sum()), ret=out["returns"].mean(),
                 seconds=time.perf_counter() - t0)
 
 

@@ -152,7 +152,22 @@ def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
     raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
 
 
-def _run_task(task: dict) -> dict:
+def draw_instances(system, n: int, seed: int, excitation_steps: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """The evaluation's instances: ``params (n, P)`` from ``sample_params`` (seed ``seed``),
+    start states ``{start: (n, ds)}`` for every start set (seed ``seed + 1``) and the excitation
+    torques ``(n, excitation_steps, du)`` (seed ``seed + 2``)."""
+    from vcnode.data.randomize import sample_params
+    from vcnode.mpc.closed_loop import excitation_actions
+
+    params = sample_params(system, n, np.random.default_rng(seed))
+    starts = {s: system.initial_state(np.random.default_rng(seed + 1), n, s) for s in STARTS}
+    return params, starts, excitation_actions(seed + 2, n, excitation_steps)
+
+
+def run_task(task: dict) -> dict:
+    """One controller on a chunk of instances: ``task`` = ``cfg``, ``start``, ``controller``,
+    ``index (E,)``, ``params (E, P)``, ``state0 (E, ds)``, ``excitation (E, n_exc, du)``; returns
+    per-instance ``returns``, ``cadm``, ``strict``, ``safe`` and the latency and trace arrays."""
     from vcnode.mpc.closed_loop import run_batch
     from vcnode.systems import get_system
 
@@ -216,8 +231,6 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     """Run the evaluation described in the module docstring; returns the JSON-safe dict."""
     from tqdm import tqdm
 
-    from vcnode.data.randomize import sample_params
-    from vcnode.mpc.closed_loop import excitation_actions
     from vcnode.systems import get_system
 
     if cfg.instances < 1:
@@ -238,12 +251,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     t_start = time.perf_counter()
     system = get_system(cfg.system)
     N = cfg.instances
-    params = sample_params(system, N, np.random.default_rng(cfg.seed))
-    starts = {
-        "gym": system.initial_state(np.random.default_rng(cfg.seed + 1), N, "gym"),
-        "down": system.initial_state(np.random.default_rng(cfg.seed + 1), N, "down"),
-    }
-    excitation = excitation_actions(cfg.seed + 2, N, cfg.excitation_steps)
+    params, starts, excitation = draw_instances(system, N, cfg.seed, cfg.excitation_steps)
 
     tasks = []
     for start in cfg.starts:
@@ -260,12 +268,12 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     if cfg.workers > 1 and len(tasks) > 1:
         ctx = mp.get_context("spawn")
         with ctx.Pool(cfg.workers, initializer=_worker_init) as pool:
-            for out in pool.imap_unordered(_run_task, tasks):
+            for out in pool.imap_unordered(run_task, tasks):
                 outputs.append(out)
                 bar.update(len(out["index"]))
     else:
         for task in tasks:
-            out = _run_task(task)
+            out = run_task(task)
             outputs.append(out)
             bar.update(len(out["index"]))
     bar.close()
@@ -381,4 +389,5 @@ def write_figure(path: str | Path, merged: dict, cfg: ControlEvalConfig) -> Path
     return path
 
 
-__all__ = ["CONTROLLERS", "STARTS", "ControlEvalConfig", "evaluate_control", "success_cadm", "success_strict", "write_figure"]
+__all__ = ["CONTROLLERS", "STARTS", "ControlEvalConfig", "draw_instances", "evaluate_control", "run_task", "success_cadm",
+           "success_strict", "write_figure"]

@@ -92,7 +92,7 @@ def discover_baselines(main: Path, loaded: Loaded, models_dir: Path = ASSETS_MOD
     """Checkpoints under ``models_dir`` for the same system family and observation size as the
     main one, other than it. ``select``: kinds or folder names to keep (None = all); a name
     that matches none of them raises ``BenchmarkError`` (a typo must not drop a baseline silently)."""
-    wanted = None if select is None else {s.replace("-", "_") for s in select}
+    wanted = None if select is None else {s.replace("-", "_"): s for s in select}  # normalised -> as given
     if not models_dir.is_dir():
         if wanted:
             raise BenchmarkError(f"no baselines folder {models_dir} to look for {', '.join(sorted(select))} in")
@@ -111,13 +111,13 @@ def discover_baselines(main: Path, loaded: Loaded, models_dir: Path = ASSETS_MOD
         if int(other.model.config.obs_dim) != int(loaded.model.config.obs_dim):
             continue
         names = {other.kind.replace("-", "_"), folder.name.replace("-", "_")}
-        if wanted is not None and not names & wanted:
+        if wanted is not None and not names & wanted.keys():
             continue
         matched |= names
         found.append(folder)
-    missing = sorted(wanted - matched) if wanted else []
+    missing = sorted(set(wanted) - matched) if wanted else []
     if missing:
-        raise BenchmarkError(f"no baseline {missing[0]!r} under {models_dir} for this model's system "
+        raise BenchmarkError(f"no baseline {wanted[missing[0]]!r} under {models_dir} for this model's system "
                              "(give a model kind or a folder name there)")
     return found
 
