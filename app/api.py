@@ -98,7 +98,8 @@ def mpc(body: MPCRequest, request: Request) -> MPCResponse:
     ctx = _ctx(request)
     with ctx.api_lock:
         try:
-            result = run_mpc(ctx.predictor, ctx.api_sim, body.g, body.m, body.l, seed=body.seed, steps=body.steps)
+            result = run_mpc(ctx.predictor, ctx.api_sim, body.g, body.m, body.l, seed=body.seed, steps=body.steps,
+                             excitation=body.excitation)
         except ValueError as exc:
             raise HTTPException(status_code=422, detail=str(exc)) from None
     return mpc_response(result)

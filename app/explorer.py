@@ -31,6 +31,7 @@ from app.recorder import open_session_recording
 from vcnode.recording.session import SessionRecording
 from app.schemas import MAX_SAMPLES, PARAM_LIMITS, TRAINING_LIMITS
 from app.session import Cancelled, Session
+from vcnode.mpc.excitation import EXCITATIONS
 from vcnode.scenario import SOLVERS, WINDOW, IdentifyResult, MPCResult
 
 INTRO = """**Few-shot system identification.** A pendulum (a rod of mass *m*, length *l*, under
@@ -58,8 +59,9 @@ grows; the angle of λ is how far the mode turns per step, so ω = |arg λ|/dt. 
 true small-angle pendulum, exp(±i ω₀ dt) with ω₀ = √(3g/2l). The *identified frequency*
 (ringed, λ*) is that of the oscillatory mode that moves the rod most in the window."""
 
-STEP_MPC = """Swing-up from hanging down: after 30 steps of excitation, at
-every step the controller re-identifies the system from the last 30 steps, plans 24 steps
+STEP_MPC = """Swing-up from hanging down: after 30 steps of excitation (*pump*: full
+torque along the velocity in the lower half, none above; *perlin*: the seed's random
+torques), at every step the controller re-identifies the system from the last 30 steps, plans 24 steps
 ahead with a quadratic program in the latent space, applies the first torque and repeats.
 Success (strict): upright within 0.1 rad and 0.5 rad/s for the last 50 steps."""
 
@@ -151,6 +153,8 @@ class ExplorerTab:
 
         with gui.add_folder("5 · Swing up with MPC"):
             gui.add_markdown(STEP_MPC)
+            self.excitation = gui.add_dropdown("excitation (first 30 steps)", EXCITATIONS, initial_value=p.excitation,
+                                               hint="pump: energy pumping, model-free; perlin: seeded Perlin torques")
             self.mpc_button = gui.add_button("Run MPC (swing-up)", icon=viser.Icon.PLAYER_PLAY)
             self.mpc_status = gui.add_markdown("not run yet")
             self.mpc_plot = None
@@ -164,6 +168,7 @@ class ExplorerTab:
         self.seed.on_update(lambda _e: self._changed(seed=int(self.seed.value)))
         self.solver.on_update(lambda _e: self._changed(solver=str(self.solver.value)))
         self.samples.on_update(lambda _e: self._changed(samples=int(self.samples.value)))
+        self.excitation.on_update(lambda _e: self.session.update(excitation=str(self.excitation.value)))
         self.new_excitation.on_click(lambda _e: self._next_seed())
         self.identify_button.on_click(lambda _e: self.request_identify())
         self.mpc_button.on_click(lambda _e: self.request_mpc())
@@ -234,6 +239,7 @@ class ExplorerTab:
             self.seed.value = p.seed
             self.solver.value = p.solver
             self.samples.value = p.samples
+            self.excitation.value = p.excitation
         finally:
             self._quiet.clear()
         self.request_identify()

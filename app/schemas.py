@@ -53,6 +53,8 @@ class MPCRequest(PendulumParams):
     """``POST /api/mpc``: a swing-up from hanging down at rest."""
 
     steps: int = Field(200, ge=10, le=400, description="closed-loop control steps (0.05 s each)")
+    excitation: Literal["pump", "perlin"] = Field(
+        "pump", description="the first 30 steps: energy pumping (model-free) or Perlin torques drawn from seed")
 
 
 class Complex(BaseModel):
@@ -172,6 +174,7 @@ class MPCResponse(BaseModel):
     seed: int
     dt: float
     horizon: int
+    excitation: str
     in_distribution: dict[str, bool]
     states: list[list[float | None]] = Field(description="(T+1, 2) closed-loop (θ rad, θ̇ rad/s), start first")
     torques: list[float | None] = Field(description="(T,) applied torque, N·m")
@@ -190,8 +193,8 @@ class MPCResponse(BaseModel):
 def mpc_response(r: MPCResult) -> MPCResponse:
     """Plain JSON of an :class:`MPCResult`."""
     return MPCResponse(
-        g=r.g, m=r.m, l=r.l, seed=r.seed, dt=r.dt, horizon=r.horizon, in_distribution=r.in_distribution,
-        states=_list(r.states), torques=_list(r.torques[:, 0]), costs=_list(r.costs),
+        g=r.g, m=r.m, l=r.l, seed=r.seed, dt=r.dt, horizon=r.horizon, excitation=r.excitation,
+        in_distribution=r.in_distribution, states=_list(r.states), torques=_list(r.torques[:, 0]), costs=_list(r.costs),
         running_cost=_list(np.cumsum(r.costs)), total_cost=_num(r.total_cost), plans_theta=_list(r.plans_theta),
         plans_torque=_list(r.plans_torque.reshape(len(r.plans_torque), -1)), success=r.success,
         success_rule=r.success_rule, used_safe_action=[bool(v) for v in r.used_safe_action],

@@ -39,6 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from vcnode.models.predictor import Predictor
+from vcnode.mpc.excitation import EXCITATIONS
 from vcnode.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
 
 JobKind = Literal["identify", "mpc"]
@@ -47,7 +48,8 @@ JobKind = Literal["identify", "mpc"]
 @dataclass(frozen=True)
 class ExplorerParams:
     """What a tab's controls say: g (m/s²), m (kg), l (m), the excitation seed, the solver of
-    the prediction and the number of posterior samples."""
+    the prediction, the number of posterior samples and the swing-up's excitation
+    (``pump`` or ``perlin``, :mod:`vcnode.mpc.excitation`)."""
 
     g: float = NOMINAL["g"]
     m: float = NOMINAL["m"]
@@ -55,12 +57,15 @@ class ExplorerParams:
     seed: int = 0
     solver: str = "exact"
     samples: int = 16
+    excitation: str = "pump"
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         if self.samples < 0:
             raise ValueError(f"samples must be >= 0, got {self.samples}")
+        if self.excitation not in EXCITATIONS:
+            raise ValueError(f"unknown excitation {self.excitation!r}; choose one of {', '.join(EXCITATIONS)}")
 
 
 @dataclass(frozen=True)
@@ -189,7 +194,8 @@ class Session:
             with self._lock:
                 return self._generation != generation or self._closed
 
-        mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop)
+        mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop,
+                      excitation=p.excitation)
         if mpc.cancelled:
             raise Cancelled
         with self._lock:
@@ -254,7 +260,8 @@ class Session:
             }
         if mpc is not None:
             out["mpc"] = {"g": mpc.g, "m": mpc.m, "l": mpc.l, "success": mpc.success,
-                          "total_cost": mpc.total_cost, "steps": int(len(mpc.torques))}
+                          "total_cost": mpc.total_cost, "steps": int(len(mpc.torques)),
+                          "excitation": mpc.excitation}
         return out
 
 

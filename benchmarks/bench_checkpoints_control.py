@@ -6,7 +6,7 @@ every checkpoint given (a checkpoint directory, or a run directory: its ``epoch-
 and ``last``) on the same instances, with the baseline (default: the shipped model) in the same
 run. Instances: those of ``vcnode-app evaluate control --seed S`` (``draw_instances``: g, m, l
 from the training distribution, Pendulum-v1 starts with ``--start gym`` or hanging down, the
-documented 30-step excitation), 200 steps, the default
+documented 30-step excitation, ``--excitation``), 200 steps, the default
 :class:`~vcnode.mpc.controllers.LatentMPCConfig`, run by the evaluation's own ``run_task`` on
 the batched ``pendulum`` (the MuJoCo pendulum in ``compatible`` mode has the same equations).
 
@@ -45,9 +45,9 @@ def checkpoints(paths: list[str]) -> list[Path]:
     return out
 
 
-def evaluate(args: tuple[str, int, int, str]) -> dict:
+def evaluate(args: tuple[str, int, int, str, str]) -> dict:
     """One checkpoint on the instances of ``evaluate control --seed seed`` -> metrics (in a worker)."""
-    path, n, seed, start = args
+    path, n, seed, start, excitation = args
     import torch
 
     torch.set_num_threads(1)
@@ -55,7 +55,7 @@ def evaluate(args: tuple[str, int, int, str]) -> dict:
     from vcnode.systems import get_system
 
     cfg = ControlEvalConfig(model=path, instances=n, seed=seed, system="pendulum", controllers=("vcnode",),
-                            starts=(start,))
+                            starts=(start,), excitation=excitation)
     params, starts, excitation = draw_instances(get_system(cfg.system), n, seed, cfg.excitation_steps)
     t0 = time.perf_counter()
     out = run_task(dict(cfg=cfg, start=start, controller="vcnode", index=np.arange(n), params=params,
@@ -76,15 +76,16 @@ def main() -> None:
     ap.add_argument("--instances", type=int, default=400)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--start", choices=("gym", "down"), default="gym")
+    ap.add_argument("--excitation", choices=("pump", "perlin"), default="pump")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     paths = [str(p) for p in [Path(args.baseline), *checkpoints(args.paths)]]
-    jobs = [(p, args.instances, args.seed, args.start) for p in paths]
+    jobs = [(p, args.instances, args.seed, args.start, args.excitation) for p in paths]
     ctx = mp.get_context("spawn")
     with ctx.Pool(max(1, min(args.workers, len(jobs)))) as pool:
         rows = pool.map(evaluate, jobs, chunksize=1)
     base = rows[0]
-    print(f"{args.instances} instances (seed {args.seed}, {args.start} starts), {base['n_heavy']} heavy "
+    print(f"{args.instances} instances (seed {args.seed}, {args.start} starts, {args.excitation} excitation), {base['n_heavy']} heavy "
           f"(m·g·l/2 ≥ {HEAVY_TORQUE:g} N·m); success as fractions, Δ in points against the baseline (first row)")
     head = (f"{'checkpoint':58s} {'val_rmse':>8s} {'cadm':>6s} {'Δ':>6s} {'strict':>6s} {'Δ':>6s} "
             f"{'heavy':>6s} {'light':>6s} {'h.str':>6s} {'l.str':>6s} {'return':>7s} {'s':>5s}")

@@ -140,6 +140,26 @@ def test_mpc_closed_loop(client: TestClient) -> None:
         assert all(abs(u) <= 2.0 + 1e-6 for u in body["plans_torque"][t])
     assert body["success"] is False  # 60 steps cannot hold the last 50 upright after a 30-step excitation
     assert "strict" in body["success_rule"]
+    # the default excitation is energy pumping: full torque along the velocity below horizontal
+    assert body["excitation"] == "pump"
+    theta, theta_dot = states[:30, 0], states[:30, 1]
+    below = np.cos(theta) < 0
+    np.testing.assert_allclose(torques[:30][below], 2.0 * np.where(theta_dot[below] < 0, -1.0, 1.0))
+    np.testing.assert_array_equal(torques[:30][~below], 0.0)
+
+
+def test_mpc_excitation_can_be_perlin(client: TestClient) -> None:
+    bodies = {}
+    for seed in (0, 1):
+        r = client.post("/api/mpc", json={"g": 10.0, "m": 1.0, "l": 1.0, "seed": seed, "steps": 40,
+                                          "excitation": "perlin"})
+        assert r.status_code == 200, r.text
+        bodies[seed] = r.json()
+        assert bodies[seed]["excitation"] == "perlin"
+    # Perlin torques come from the seed (pumping has no randomness)
+    assert not np.allclose(bodies[0]["torques"][:30], bodies[1]["torques"][:30])
+    r = client.post("/api/mpc", json={"g": 10.0, "m": 1.0, "l": 1.0, "excitation": "chirp"})
+    assert r.status_code == 422 and r.json()["message"].startswith("excitation:")
 
 
 def test_mpc_rejects_bad_input(client: TestClient) -> None:
@@ -196,3 +216,32 @@ def test_session_coalesces_concurrent_slider_moves(client: TestClient) -> None:
     session.close()
     session.request("identify", show)  # a closed session ignores requests
     assert shown[-1] == final and session.identify_count == len(shown)
+
+
+def test_session_swings_up_with_the_chosen_excitation(client: TestClient) -> None:
+    import threading
+
+    from app.main import make_sim
+    from app.session import Session
+
+    session = Session("excitation", client.app.state.ctx.predictor, make_sim("mujoco-pendulum"))
+    with pytest.raises(ValueError, match="unknown excitation"):
+        session.update(excitation="chirp")
+    assert session.params.excitation == "pump"  # a bad value changes nothing
+    session.update(excitation="perlin", seed=4)
+    done = threading.Event()
+    results = []
+
+    def show(result) -> None:
+        results.append(result)
+        done.set()
+
+    session.request("mpc", show)
+    assert done.wait(timeout=120)
+    assert not isinstance(results[0], Exception), results[0]
+    snap = session.snapshot()
+    assert snap["params"]["excitation"] == "perlin" and snap["mpc"]["excitation"] == "perlin"
+    from vcnode.mpc.excitation import excitation_actions
+
+    np.testing.assert_allclose(results[0].torques[:30, 0], excitation_actions(4, 1)[0, :, 0])
+    session.close()

@@ -116,6 +116,7 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             done = wait_for("the MPC episode", lambda: next(
                 (s for s in _sessions(url) if s["id"] == first["id"] and s["mpc_count"] >= 1), None), timeout=90)
             assert done["mpc"]["steps"] == 200 and done["mpc"]["g"] == pytest.approx(10.3)
+            assert done["mpc"]["excitation"] == "pump"
             time.sleep(2.0)  # playback: plan and trail in the scene
             page.screenshot(path=str(tmp_path / "explorer_mpc.png"))
         finally:

@@ -40,6 +40,7 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
     assert out["instances"] == 4 and out["seed"] == 3 and out["steps"] == 200 and out["horizon"] == 24
+    assert out["excitation"] == "pump" and out["excitation_steps"] == 30
     assert out["wall_time_s"] > 0 and out["png"] == str(png) and png.stat().st_size > 10_000
     assert set(out["params"]) == {"g", "m", "l"}
     for name, (nominal, s) in {"g": (10.0, out["params"]["g"]), "m": (1.0, out["params"]["m"]),
@@ -92,6 +93,24 @@ def test_references_only_run_needs_no_model(tmp_path):
     assert out["latency_ms"] is None and out["png"] is None
 
 
+def test_the_excitation_is_chosen_and_recorded(tmp_path):
+    """Same instances, energy pumping against Perlin torques for the first 30 steps: from
+    hanging down, pumping leaves the swing-up less to do, so the reference's return is higher."""
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    out = {}
+    for kind in ("pump", "perlin"):
+        proc = subprocess.run(CLI + ["--model", "unused", "--instances", "8", "--controllers", "energy_lqr",
+                                     "--starts", "down", "--workers", "1", "--excitation", kind, "--json",
+                                     "--no-progress"], capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        out[kind] = json.loads(proc.stdout)
+        assert out[kind]["excitation"] == kind and out[kind]["config"]["excitation"] == kind
+    assert out["pump"]["params"] == out["perlin"]["params"]
+    pump, perlin = (out[k]["results"]["down"]["energy_lqr"]["return_mean"] for k in ("pump", "perlin"))
+    assert pump > perlin, (pump, perlin)
+
+
 def test_bad_arguments_give_one_error_line(tmp_path):
     repo = SHIPPED_MODEL.parents[2]
     env = dict(os.environ, MUJOCO_GL="egl")
@@ -100,6 +119,7 @@ def test_bad_arguments_give_one_error_line(tmp_path):
         (["--model", str(tmp_path), "--instances", "0"], "--instances"),
         (["--model", str(tmp_path), "--instances", "ten"], "--instances must be an integer"),
         (["--model", str(tmp_path), "--controllers", "pid"], "--controllers"),
+        (["--model", str(tmp_path), "--excitation", "chirp"], "--excitation must be one of pump, perlin"),
         (["--model", str(tmp_path), "--instances", "2"], "error:"),  # a folder that is no checkpoint
         (["--model", str(SHIPPED_MODEL), "--mpc", "sqp_iterations"], "NAME=VALUE"),
         (["--model", str(SHIPPED_MODEL), "--mpc", "sqp=2"], "unknown MPC setting"),

@@ -104,8 +104,9 @@ def test_control_recording_holds_the_capped_episodes_and_the_jsons_summary(contr
 def test_each_recorded_episode_is_consistent_and_is_the_real_closed_loop(control_run):
     from vcnode.data.randomize import sample_params
     from vcnode.evaluate.control import success_cadm, success_strict
-    from vcnode.mpc.closed_loop import excitation_actions, run_batch
+    from vcnode.mpc.closed_loop import run_batch
     from vcnode.mpc.energy_lqr import EnergyLQRController
+    from vcnode.mpc.excitation import EnergyPumpExcitation
     from vcnode.systems import get_system
 
     path, out = control_run
@@ -136,7 +137,7 @@ def test_each_recorded_episode_is_consistent_and_is_the_real_closed_loop(control
     # the energy+LQR episodes from hanging down, recomputed here, are the recorded ones
     state0 = system.initial_state(np.random.default_rng(SEED + 1), 3, "down")
     ep = run_batch(system, params[:2], state0[:2], EnergyLQRController(params[:2]), steps=200,
-                   excitation=excitation_actions(SEED + 2, 3, 30)[:2], history=30)
+                   excitation=EnergyPumpExcitation(30), history=30)  # the evaluation's default
     for i in (0, 1):
         _, theta = _series(store, L.eval_episode("energy_lqr", "down", i, "theta"), L.MPC_STEP)
         np.testing.assert_allclose(theta, ep.state[i, :, 0], atol=1e-9)

@@ -332,8 +332,9 @@ MPC_STEPS = 200
 class MPCResult:
     """One closed-loop swing-up (:func:`run_mpc`). T = ``steps``, H = ``horizon`` (24).
 
-    Steps ``0 … 29`` apply the seeded Perlin excitation (the controller needs 30 observed
-    pairs to identify); from step 30 on the latent MPC acts. Arrays float64.
+    Steps ``0 … 29`` apply the model-free excitation ``excitation`` (the controller needs 30
+    observed pairs to identify; :mod:`vcnode.mpc.excitation`); from step 30 on the latent
+    MPC acts. Arrays float64.
     """
 
     g: float
@@ -364,6 +365,8 @@ class MPCResult:
     """by :data:`success_rule`"""
     success_rule: str
     in_distribution: dict[str, bool]
+    excitation: str = "pump"
+    """the first steps' excitation: ``pump`` (energy pumping) or ``perlin`` (seeded torques)"""
     cancelled: bool = False
     """True if ``should_stop`` ended the episode early (the arrays are then incomplete)"""
     timings: dict[str, float] = field(default_factory=dict)
@@ -432,19 +435,22 @@ def run_mpc(
     steps: int = MPC_STEPS,
     should_stop=None,
     controller=None,
+    excitation: str = "pump",
 ) -> MPCResult:
     """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.controllers.LatentMPCController`,
     24-step plans) on the simulator with g (m/s²), m (kg), l (m).
 
     The episode is :func:`vcnode.mpc.closed_loop.run_batch`'s: start hanging down at rest
-    (θ = π, θ̇ = 0), 30 steps of seeded Perlin excitation (``excitation_actions(seed)``) so
-    the controller has its 30 observed pairs, then at every step the controller identifies
+    (θ = π, θ̇ = 0), 30 steps of model-free excitation so the controller has its 30 observed
+    pairs (``excitation``: ``pump``, energy pumping, the evaluation's default; or ``perlin``,
+    torques drawn from ``seed``; :mod:`vcnode.mpc.excitation`), then at every step the controller identifies
     from the last 30 pairs, solves the QP and applies the first torque. Every plan is kept
     (torques, and θ decoded from the planned latents). ``should_stop()`` (optional) is asked
     after every step; when it returns True the episode ends with ``cancelled=True``.
     ``controller`` (optional) reuses a controller (its cost lifting is done once).
     """
-    from vcnode.mpc.closed_loop import EXCITATION_STEPS, excitation_actions, run_batch
+    from vcnode.mpc.closed_loop import EXCITATION_STEPS, run_batch
+    from vcnode.mpc.excitation import make_excitation
     from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
 
     if steps <= EXCITATION_STEPS:
@@ -462,11 +468,11 @@ def run_mpc(
 
     start = np.array([[np.pi, 0.0]])
     params = np.array([[g, m, l]], dtype=np.float64)
-    excitation_u = excitation_actions(int(seed), 1, EXCITATION_STEPS)
+    excite = make_excitation(excitation, 1, int(seed), EXCITATION_STEPS)  # ValueError for an unknown kind
     base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), horizon=horizon,
-                excitation_steps=EXCITATION_STEPS, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
+                excitation_steps=EXCITATION_STEPS, excitation=excitation, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
     try:
-        episode = run_batch(_SimSystem(sim), params, start, tap, steps=steps, excitation=excitation_u,
+        episode = run_batch(_SimSystem(sim), params, start, tap, steps=steps, excitation=excite,
                             on_step=on_step)
     except _Stop:
         empty = np.zeros((0,))

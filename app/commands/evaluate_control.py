@@ -27,6 +27,8 @@ def control(
     system: str = typer.Option("pendulum", help="Simulated system: pendulum or mujoco-pendulum."),
     controllers: str = typer.Option("vcnode,ilqr,energy_lqr", help="Controllers, comma-separated."),
     starts: str = typer.Option("gym,down", help="Start sets, comma-separated: gym, down."),
+    excitation: str = typer.Option("pump", help="The first 30 steps' model-free excitation: pump (energy pumping) "
+                                                "or perlin (seeded open-loop Perlin torques)."),
     workers: str = typer.Option("2", metavar="INT", help="Worker processes."),
     chunk: str = typer.Option("250", metavar="INT", help="Instances per task (batched identification size)."),
     png: Optional[str] = typer.Option(None, "--png", help="Write the figure (return histograms, θ(t)) here."),
@@ -78,6 +80,10 @@ def control(
         fail(f"--controllers must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}")
     if not start_sets or any(s not in STARTS for s in start_sets):
         fail(f"--starts must be a comma-separated subset of {','.join(STARTS)}, got {starts!r}")
+    from vcnode.mpc.excitation import EXCITATIONS
+
+    if excitation not in EXCITATIONS:
+        fail(f"--excitation must be one of {', '.join(EXCITATIONS)}, got {excitation!r}")
     if system not in ("pendulum", "mujoco-pendulum"):
         fail(f"--system must be pendulum or mujoco-pendulum, got {system!r}")
     if "vcnode" in names and not Path(model).is_dir():
@@ -87,7 +93,7 @@ def control(
     except ValueError as exc:
         fail(str(exc))
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
-                            starts=start_sets, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes,
+                            starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes,
                             progress=progress, controller_options=options)
     try:
         result = evaluate_control(cfg)
@@ -99,7 +105,7 @@ def control(
 def format_table(result: dict) -> str:
     """Human-readable summary of :func:`vcnode.evaluate.control.evaluate_control`'s result."""
     lines = [f"{result['instances']} instances of {result['system']}, seed {result['seed']}, "
-             f"wall time {result['wall_time_s']:.1f} s"]
+             f"{result.get('excitation', 'perlin')} excitation, wall time {result['wall_time_s']:.1f} s"]
     lines.append(f"{'start':6} {'controller':11} {'cadm':>7} {'strict':>7} {'return':>17} {'safe':>6}")
     for start, per in result["results"].items():
         for name, m in per.items():

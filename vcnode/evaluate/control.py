@@ -3,8 +3,9 @@
 Setup: ``N`` instances with g, m, l from :func:`vcnode.data.randomize.sample_params`
 (N(nominal, 30 %) truncated to 0.4–1.6× by resampling), seeded by ``seed``; two start sets on
 the same instances: ``gym`` (Pendulum-v1's reset: θ ~ U(-π, π), θ̇ ~ U(-1, 1)) and ``down``
-(hanging at rest). Episodes of 200 steps; the first 30 apply the same seeded Perlin
-excitation for every controller (:func:`vcnode.mpc.closed_loop.excitation_actions`), so the
+(hanging at rest). Episodes of 200 steps; the first 30 apply the same model-free excitation
+for every controller (``excitation``, :mod:`vcnode.mpc.excitation`: ``pump``, energy pumping,
+by default; ``perlin``, seeded open-loop Perlin torques, the earlier protocol), so the
 comparison isolates the controllers. Controllers: ``vcnode`` (the learned latent MPC,
 horizon 24, re-identified every step from the last 30 steps), ``ilqr`` (true-dynamics
 iLQR MPC, horizon 24, same cost), ``energy_lqr`` (energy shaping + LQR, true parameters).
@@ -21,7 +22,7 @@ one by one with OSQP.
 JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 
 - ``model`` (str), ``system`` (str), ``instances`` (int), ``seed`` (int), ``steps`` (200),
-  ``excitation_steps`` (30), ``horizon`` (24), ``workers`` (int), ``wall_time_s`` (float)
+  ``excitation`` (``"pump"`` or ``"perlin"``), ``excitation_steps`` (30), ``horizon`` (24), ``workers`` (int), ``wall_time_s`` (float)
 - ``params``: per parameter name ``{"mean", "min", "max"}`` of the sampled values
 - ``results``: ``{start: {controller: metrics}}`` with start in ``gym``, ``down`` and
   controller in ``vcnode``, ``ilqr``, ``energy_lqr``; ``metrics`` =
@@ -73,6 +74,8 @@ class ControlEvalConfig:
     #: simulated system: "pendulum" (batched numpy) or "mujoco-pendulum"
     system: str = "pendulum"
     steps: int = 200
+    #: the first steps' model-free excitation, one of vcnode.mpc.excitation.EXCITATIONS
+    excitation: str = "pump"
     excitation_steps: int = 30
     horizon: int = 24
     controllers: tuple[str, ...] = CONTROLLERS
@@ -154,14 +157,25 @@ def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
 
 def draw_instances(system, n: int, seed: int, excitation_steps: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """The evaluation's instances: ``params (n, P)`` from ``sample_params`` (seed ``seed``),
-    start states ``{start: (n, ds)}`` for every start set (seed ``seed + 1``) and the excitation
-    torques ``(n, excitation_steps, du)`` (seed ``seed + 2``)."""
+    start states ``{start: (n, ds)}`` for every start set (seed ``seed + 1``) and the Perlin
+    excitation torques ``(n, excitation_steps, du)`` (seed ``seed + 2``; used by
+    ``excitation="perlin"``, see :func:`episode_excitation`)."""
     from vcnode.data.randomize import sample_params
     from vcnode.mpc.closed_loop import excitation_actions
 
     params = sample_params(system, n, np.random.default_rng(seed))
     starts = {s: system.initial_state(np.random.default_rng(seed + 1), n, s) for s in STARTS}
     return params, starts, excitation_actions(seed + 2, n, excitation_steps)
+
+
+def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray):
+    """The excitation of ``cfg.excitation`` for a chunk whose Perlin torques (from
+    :func:`draw_instances`) are ``perlin_torques (E, excitation_steps, du)``."""
+    from vcnode.mpc.excitation import EnergyPumpExcitation, OpenLoopExcitation
+
+    if cfg.excitation == "pump":
+        return EnergyPumpExcitation(cfg.excitation_steps)
+    return OpenLoopExcitation(perlin_torques)
 
 
 def run_task(task: dict) -> dict:
@@ -175,7 +189,8 @@ def run_task(task: dict) -> dict:
     system = get_system(cfg.system)
     params, state0, exc = task["params"], task["state0"], task["excitation"]
     controller = make_controller(task["controller"], params, cfg)
-    ep = run_batch(system, params, state0, controller, steps=cfg.steps, excitation=exc, history=cfg.excitation_steps)
+    ep = run_batch(system, params, state0, controller, steps=cfg.steps, excitation=episode_excitation(cfg, exc),
+                   history=cfg.excitation_steps)
     theta, theta_dot = ep.theta, ep.state[..., 1]
     ctrl = slice(ep.excitation_steps, cfg.steps)
     keep = task["index"] < TRACE_INSTANCES
@@ -220,7 +235,7 @@ def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray
     controller = make_controller("vcnode", params[:1], cfg)
     steps = cfg.excitation_steps + cfg.latency_steps
     ep = run_batch(get_system(cfg.system), params[:1], state0[:1], controller, steps=steps,
-                   excitation=excitation[:1], history=cfg.excitation_steps)
+                   excitation=episode_excitation(cfg, excitation[:1]), history=cfg.excitation_steps)
     torch.set_num_threads(threads)
     ctrl = slice(cfg.excitation_steps, steps)
     return {"identify_s": ep.identify_s[ctrl], "qp_s": ep.qp_s[0, ctrl]}
@@ -241,6 +256,10 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     for s in cfg.starts:
         if s not in STARTS:
             raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
+    from vcnode.mpc.excitation import EXCITATIONS
+
+    if cfg.excitation not in EXCITATIONS:
+        raise ValueError(f"unknown excitation {cfg.excitation!r}; choose from {', '.join(EXCITATIONS)}")
     if cfg.rrd:
         from vcnode.recording.log_eval import check_eval_path
 
@@ -323,6 +342,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         "instances": N,
         "seed": cfg.seed,
         "steps": cfg.steps,
+        "excitation": cfg.excitation,
         "excitation_steps": cfg.excitation_steps,
         "horizon": cfg.horizon,
         "workers": cfg.workers,

@@ -4,8 +4,8 @@ MuJoCo env).
 
 Episode layout (T control steps, here 200 as Pendulum-v1):
 
-- steps ``0 … n_exc-1`` apply a fixed **excitation** (:func:`excitation_actions`:
-  seeded Perlin-noise torques within ±2 N·m, the training data's kind of signal), so a
+- steps ``0 … n_exc-1`` apply an **excitation** (:mod:`vcnode.mpc.excitation`: model-free
+  energy pumping, or seeded open-loop Perlin-noise torques, within ±2 N·m), so a
   controller that identifies the system has 30 observed ``(x, u)`` pairs at step 30;
 - from step ``n_exc`` on, the controller sees the last ``history`` observations and
   controls (``u_hist[:, k]`` was applied at ``obs_hist[:, k]``) and the current observation,
@@ -26,11 +26,9 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from vcnode.mpc.excitation import EXCITATION_STEPS, Excitation, as_excitation, excitation_actions
 from vcnode.systems.base import System
 from vcnode.systems.pendulum import MAX_TORQUE, pendulum_cost
-
-#: default number of excitation steps (= the model's identification context)
-EXCITATION_STEPS = 30
 
 
 class BatchController(Protocol):
@@ -41,14 +39,6 @@ class BatchController(Protocol):
     def reset(self, n: int | None = None) -> None: ...
 
     def act_batch(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, Any]: ...
-
-
-def excitation_actions(seed: int, n: int, steps: int = EXCITATION_STEPS) -> np.ndarray:
-    """The documented excitation: Perlin-noise torques (``vcnode.data.excitation.perlin_actions``)
-    within ±2 N·m, shape (n, steps, 1), from ``np.random.default_rng(seed)``."""
-    from vcnode.data.excitation import perlin_actions
-
-    return perlin_actions(np.random.default_rng(seed), n, steps, [-MAX_TORQUE], [MAX_TORQUE])
 
 
 @dataclass
@@ -93,19 +83,22 @@ def run_batch(
     state0: np.ndarray,
     controller: BatchController,
     steps: int = 200,
-    excitation: np.ndarray | None = None,
+    excitation: Excitation | np.ndarray | None = None,
     history: int = EXCITATION_STEPS,
     on_step: Callable[[int], None] | None = None,
 ) -> EpisodeBatch:
     """Run E instances of ``system`` in closed loop.
 
-    ``params (E,P)``, ``state0 (E,ds)``; ``excitation (E,n_exc,du)`` applied first (``None``:
-    no excitation, allowed only for controllers with ``needs_history = False``).
+    ``params (E,P)``, ``state0 (E,ds)``; ``excitation`` drives the first steps: an
+    :class:`~vcnode.mpc.excitation.Excitation` (called with the step and the observations) or
+    open-loop torques ``(E,n_exc,du)`` (``None``: no excitation, allowed only for controllers
+    with ``needs_history = False``).
     ``on_step(t)`` is called after every step (progress bars)."""
     params = np.asarray(params, dtype=np.float64)
     state = np.asarray(state0, dtype=np.float64).copy()
     E = len(state)
-    n_exc = 0 if excitation is None else excitation.shape[1]
+    excitation = as_excitation(excitation)
+    n_exc = 0 if excitation is None else excitation.steps
     if getattr(controller, "needs_history", True) and n_exc < history:
         raise ValueError(f"{controller.name} identifies from {history} steps: give at least {history} excitation steps")
     du = system.action_dim
@@ -120,7 +113,7 @@ def run_batch(
     states[:, 0], obs[:, 0] = state, system.observe(state)
     for t in range(steps):
         if t < n_exc:
-            a = excitation[:, t]
+            a = excitation(t, obs[:, t])
         else:
             lo = max(0, t - history)
             a, info = controller.act_batch(obs[:, lo:t], u[:, lo:t], obs[:, t])
@@ -157,14 +150,18 @@ def run_env_episode(
     state0: np.ndarray,
     controller: BatchController,
     steps: int = 200,
-    excitation: np.ndarray | None = None,
+    excitation: Excitation | np.ndarray | None = None,
     history: int = EXCITATION_STEPS,
     seed: int = 0,
 ) -> EpisodeBatch:
     """One episode on a Gymnasium env through ``reset``/``step`` (E = 1 in the result);
-    ``cost`` is minus the env's reward. ``excitation (n_exc, du)`` or None. ``state`` holds
-    (θ, θ̇) recovered from the observation."""
-    n_exc = 0 if excitation is None else len(excitation)
+    ``cost`` is minus the env's reward. ``excitation``: an
+    :class:`~vcnode.mpc.excitation.Excitation` (E = 1), open-loop torques ``(n_exc, du)``, or
+    None. ``state`` holds (θ, θ̇) recovered from the observation."""
+    if excitation is not None and not callable(excitation):
+        excitation = np.asarray(excitation, dtype=np.float64)[None]
+    excitation = as_excitation(excitation)
+    n_exc = 0 if excitation is None else excitation.steps
     if getattr(controller, "needs_history", True) and n_exc < history:
         raise ValueError(f"{controller.name} identifies from {history} steps: give at least {history} excitation steps")
     o = reset_env(env, params, state0, seed)
@@ -178,7 +175,7 @@ def run_env_episode(
     obs[0, 0] = o
     for t in range(steps):
         if t < n_exc:
-            a = np.asarray(excitation[t], dtype=np.float64)
+            a = np.asarray(excitation(t, obs[:, t]), dtype=np.float64)
         else:
             lo = max(0, t - history)
             a, info = controller.act_batch(obs[:, lo:t], u[:, lo:t], obs[:, t])

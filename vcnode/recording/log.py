@@ -377,7 +377,8 @@ def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
     log_mpc_plans(rec, result.plans_theta, result.plans_torque, length=result.l, m0=m0)
     extra: dict[str, float | int | bool | str] = {
         "success_rule": str(result.success_rule), "horizon": int(result.horizon),
-        "excitation_steps": int(result.excitation_steps), "cancelled": bool(result.cancelled),
+        "excitation_steps": int(result.excitation_steps), "excitation": str(result.excitation),
+        "cancelled": bool(result.cancelled),
         "safe_actions": int(np.sum(result.used_safe_action)), "g": float(result.g), "m": float(result.m),
         "l": float(result.l), "seed": int(result.seed),
     }
