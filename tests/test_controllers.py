@@ -105,20 +105,30 @@ def test_learned_controller_takes_the_safe_action_on_bad_input():
     assert info["used_safe_action"] and "identify_error" in info["status"]
 
 
-def test_gauss_newton_latent_cost_equals_the_task_cost_at_its_linearisation_points():
+@pytest.mark.parametrize("speed_weight", [0.1, 0.035])
+def test_gauss_newton_latent_cost_equals_the_task_cost_at_its_linearisation_points(speed_weight):
     from vcnode.mpc.cost import gauss_newton_stage_costs
 
     model = shipped_predictor()
     th = np.array([0.0, 0.3, -1.0, 2.0, 3.0])
     w = np.array([0.0, 1.0, -2.0, 3.0, 0.5])
     z_bar = model.encode(np.stack([np.cos(th), np.sin(th), w], axis=1))[None].astype(np.float64)
-    Q, z_t = gauss_newton_stage_costs(model, z_bar, ridge=0.0, target=np.zeros(2))
+    Q, z_t = gauss_newton_stage_costs(model, z_bar, ridge=0.0, speed_weight=speed_weight, target=np.zeros(2))
     x = model.decode(z_bar[0].astype(np.float32)).astype(np.float64)
-    task = np.arctan2(x[:, 1], x[:, 0]) ** 2 + 0.1 * x[:, 2] ** 2
+    task = np.arctan2(x[:, 1], x[:, 0]) ** 2 + speed_weight * x[:, 2] ** 2
     d = z_bar[0] - z_t[0]
     lifted = np.einsum("ki,kij,kj->k", d, Q[0], d)
     np.testing.assert_allclose(lifted, task, rtol=1e-3, atol=1e-4)
     assert np.all(np.linalg.eigvalsh(Q[0]) > -1e-9)  # positive semi-definite
+
+
+def test_the_planned_speed_weight_is_a_checked_setting():
+    from vcnode.mpc.controllers import LatentMPCConfig, mpc_config
+
+    assert LatentMPCConfig().speed_weight == 0.035
+    assert mpc_config({"speed_weight": 0.1}).speed_weight == 0.1
+    with pytest.raises(ValueError, match="speed_weight must be positive"):
+        mpc_config({"speed_weight": 0.0})
 
 
 def test_offset_correction_recovers_a_constant_torque_bias():

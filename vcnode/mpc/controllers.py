@@ -26,7 +26,17 @@ At every control step, for each instance:
    (Gauss–Newton), giving per-step weights ``Q_k`` and targets ``z_t,k``
    (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`) — a fixed quadratic in z cannot
    follow θ² far from upright because the encoder is nonlinear (a fixed lift can even
-   make hanging down a local minimum). ``cost_mode="fixed"`` uses one lifted quadratic
+   make hanging down a local minimum). **Speed weight:** the planned stage cost is
+   ``θ² + w θ̇²`` with ``w = speed_weight = 0.035`` rather than the task's 0.1 (the torque
+   weight stays 0.001; the evaluation scores the task's own cost). The identified model is
+   least accurate where a heavy pendulum must arrive near upright with little speed to
+   spare, and an error there is not symmetric: a swing that arrives short falls back and
+   costs a whole swing, one that arrives fast can still be braked where gravity's torque is
+   small. A lower weight on speed plans faster, fuller swings. On 600 development instances
+   (seeds 7 and 17, 300 each, gym starts, energy-pumping excitation) the CaDM-rule success
+   went from 0.867 (w = 0.1) to 0.880 and the strict one from 0.833 to 0.877; hanging-down
+   starts (seed 17) 0.840 to 0.880 and 0.833 to 0.867; 0.02, 0.05 and 0.07 were in between.
+   ``cost_mode="fixed"`` uses one lifted quadratic of the task cost
    (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
    LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`) over 16
    further steps (``terminal_doublings=4``), batched; only the learned model is used.
@@ -86,6 +96,10 @@ class LatentMPCConfig:
     #: trajectory (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`); "fixed": one lifted
     #: quadratic (``cost_method``) for the whole episode
     cost_mode: str = "gauss_newton"
+    #: weight of θ̇² in the planned stage cost of "gauss_newton" mode (the task's is 0.1; see
+    #: the module docstring: 0.035 plans faster swings and was measured better on both
+    #: success rules)
+    speed_weight: float = 0.035
     #: re-linearise-and-solve rounds per step in "gauss_newton" mode (1: real-time iteration;
     #: 2 measured better on heavy pendulums, see the module docstring)
     sqp_iterations: int = 2
@@ -129,6 +143,8 @@ class LatentMPCConfig:
             raise ValueError(f"offset_model must be 'input' or 'latent', got {self.offset_model!r}")
         if self.sqp_iterations < 1 or self.horizon < 1 or self.history < 1:
             raise ValueError("horizon, history and sqp_iterations must be at least 1")
+        if not self.speed_weight > 0:
+            raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
 
 
 def mpc_config(settings: dict, **fixed) -> LatentMPCConfig:
@@ -284,7 +300,7 @@ class LatentMPCController:
                     if cfg.cost_mode == "gauss_newton":
                         # re-linearise the task cost along the model's rollout of the warm plan
                         Qk, z_t = gauss_newton_stage_costs(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
-                                                           target=self.gn_target)
+                                                           speed_weight=cfg.speed_weight, target=self.gn_target)
                         Qf = riccati_terminal(Ac, Bc, Qk[:, -1], self.cost.R, cfg.terminal_doublings)
                     else:
                         Qk, z_t = self.cost.Q, self.cost.z_ref
