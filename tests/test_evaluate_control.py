@@ -14,7 +14,7 @@ from vcnode.evaluate.control import success_cadm, success_strict
 
 CLI = [sys.executable, "-m", "app.cli", "evaluate", "control"]
 METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "n"}
-LATENCY = {"identify_single", "identify_batched_per_instance", "qp", "total_single"}
+LATENCY = {"identify_single", "identify_batched_per_instance", "qp", "qp_solve", "total_single"}
 
 
 def test_success_rules():
@@ -60,6 +60,8 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
     assert set(out["latency_ms"]) == LATENCY
     for v in out["latency_ms"].values():
         assert 0.0 < v["median"] <= v["p95"] < 10_000
+    # one OSQP solve is part of a step's planning (which runs sqp_iterations of them)
+    assert out["latency_ms"]["qp_solve"]["median"] <= out["latency_ms"]["qp"]["median"]
     # the learned controller's full settings are recorded (the defaults change over time)
     from dataclasses import asdict
 

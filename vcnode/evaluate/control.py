@@ -34,7 +34,8 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``
   (batched call time / chunk size), ``qp`` (per-instance planning: its share of the batched
   cost linearisation, Riccati terminal and condensing, plus its OSQP solves, all SQP
-  iterations of the step together),
+  iterations of the step together), ``qp_solve`` (one OSQP solve, warm-started, of those
+  iterations),
   ``total_single`` (identify_single + qp of the single-instance probe); each
   ``{"median", "p95"}``
 - ``png`` (str or null): the figure written (return histograms, θ(t) traces)
@@ -204,6 +205,7 @@ def run_task(task: dict) -> dict:
         "strict": success_strict(theta, theta_dot),
         "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
         "qp_s": ep.qp_s[:, ctrl].ravel(),
+        "solve_s": ep.solve_s[:, ctrl].ravel(),
         "identify_per_instance_s": ep.identify_s[ctrl] / len(params),
         "trace_index": task["index"][keep],
         "trace_theta": theta[keep],
@@ -310,7 +312,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
             outs = sorted((o for o in outputs if o["start"] == start and o["controller"] == controller),
                           key=lambda o: o["index"][0])
             m = {k: np.concatenate([o[k] for o in outs]) for k in
-                 ("returns", "cadm", "strict", "safe", "qp_s", "identify_per_instance_s", "trace_index")}
+                 ("returns", "cadm", "strict", "safe", "qp_s", "solve_s", "identify_per_instance_s", "trace_index")}
             m["trace_theta"] = np.concatenate([o["trace_theta"] for o in outs]) if outs else np.zeros((0, cfg.steps + 1))
             for k in ("rec_index", "rec_state", "rec_torque", "rec_cost"):
                 m[k] = np.concatenate([o[k] for o in outs])
@@ -326,11 +328,13 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     latency = None
     if "vcnode" in cfg.controllers:
         qp_all = np.concatenate([merged[(s, "vcnode")]["qp_s"] for s in cfg.starts])
+        solve_all = np.concatenate([merged[(s, "vcnode")]["solve_s"] for s in cfg.starts])
         idb = np.concatenate([merged[(s, "vcnode")]["identify_per_instance_s"] for s in cfg.starts])
         latency = {
             "identify_single": _stats_ms(probe["identify_s"]) if probe else _stats_ms(np.array([])),
             "identify_batched_per_instance": _stats_ms(idb),
             "qp": _stats_ms(qp_all),
+            "qp_solve": _stats_ms(solve_all),
             "total_single": _stats_ms(probe["identify_s"] + probe["qp_s"]) if probe else _stats_ms(np.array([])),
         }
     png = None

@@ -48,6 +48,7 @@ class EpisodeBatch:
     ``state (E,T+1,2)`` (θ, θ̇), ``obs (E,T+1,3)``, ``u (E,T,1)`` applied torques, ``cost (E,T)``;
     ``identify_s (T,)`` wall time of the step's batched identification (NaN where the
     controller did not identify), ``qp_s (E,T)`` per-instance QP time (NaN where none),
+    ``solve_s (E,T)`` mean time of one OSQP solve in that step (NaN where none),
     ``used_safe_action (E,T)``; ``excitation_steps`` how many leading steps were excitation."""
 
     state: np.ndarray
@@ -58,6 +59,7 @@ class EpisodeBatch:
     qp_s: np.ndarray
     used_safe_action: np.ndarray
     excitation_steps: int
+    solve_s: np.ndarray
 
     @property
     def returns(self) -> np.ndarray:
@@ -70,8 +72,10 @@ class EpisodeBatch:
         return np.arctan2(self.obs[..., 1], self.obs[..., 0])
 
 
-def _record(info: Any, t: int, identify_s: np.ndarray, qp_s: np.ndarray, safe: np.ndarray) -> None:
+def _record(info: Any, t: int, identify_s: np.ndarray, qp_s: np.ndarray, safe: np.ndarray,
+            solve_s: np.ndarray) -> None:
     if hasattr(info, "qp_s"):
+        solve_s[:, t] = getattr(info, "solve_s", np.nan)
         identify_s[t] = info.identify_s
         qp_s[:, t] = info.qp_s
         safe[:, t] = info.used_safe_action
@@ -108,6 +112,7 @@ def run_batch(
     cost = np.empty((E, steps))
     identify_s = np.full(steps, np.nan)
     qp_s = np.full((E, steps), np.nan)
+    solve_s = np.full((E, steps), np.nan)
     safe = np.zeros((E, steps), dtype=bool)
     controller.reset(E)
     states[:, 0], obs[:, 0] = state, system.observe(state)
@@ -117,7 +122,7 @@ def run_batch(
         else:
             lo = max(0, t - history)
             a, info = controller.act_batch(obs[:, lo:t], u[:, lo:t], obs[:, t])
-            _record(info, t, identify_s, qp_s, safe)
+            _record(info, t, identify_s, qp_s, safe, solve_s)
         a = np.clip(np.nan_to_num(np.asarray(a, dtype=np.float64).reshape(E, du)), system.action_low, system.action_high)
         u[:, t] = a
         cost[:, t] = pendulum_cost(state, a)
@@ -125,7 +130,7 @@ def run_batch(
         states[:, t + 1], obs[:, t + 1] = state, system.observe(state)
         if on_step is not None:
             on_step(t)
-    return EpisodeBatch(states, obs, u, cost, identify_s, qp_s, safe, n_exc)
+    return EpisodeBatch(states, obs, u, cost, identify_s, qp_s, safe, n_exc, solve_s)
 
 
 def reset_env(env: Any, params: np.ndarray, state0: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -170,6 +175,7 @@ def run_env_episode(
     cost = np.empty((1, steps))
     identify_s = np.full(steps, np.nan)
     qp_s = np.full((1, steps), np.nan)
+    solve_s = np.full((1, steps), np.nan)
     safe = np.zeros((1, steps), dtype=bool)
     controller.reset(1)
     obs[0, 0] = o
@@ -179,7 +185,7 @@ def run_env_episode(
         else:
             lo = max(0, t - history)
             a, info = controller.act_batch(obs[:, lo:t], u[:, lo:t], obs[:, t])
-            _record(info, t, identify_s, qp_s, safe)
+            _record(info, t, identify_s, qp_s, safe, solve_s)
         a = np.clip(np.nan_to_num(np.asarray(a, dtype=np.float64).reshape(1)), -MAX_TORQUE, MAX_TORQUE)
         o, reward, terminated, truncated, _ = env.step(a.astype(np.float32))
         u[0, t], cost[0, t], obs[0, t + 1] = a, -float(reward), o
@@ -187,7 +193,7 @@ def run_env_episode(
             raise RuntimeError("pendulum envs never terminate; got terminated=True")
     th = np.arctan2(obs[..., 1], obs[..., 0])
     state = np.stack([th, obs[..., 2]], axis=-1)
-    return EpisodeBatch(state, obs, u, cost, identify_s, qp_s, safe, n_exc)
+    return EpisodeBatch(state, obs, u, cost, identify_s, qp_s, safe, n_exc, solve_s)
 
 
 __all__ = ["BatchController", "EXCITATION_STEPS", "EpisodeBatch", "excitation_actions", "reset_env", "run_batch", "run_env_episode"]

@@ -40,13 +40,17 @@ At every control step, for each instance:
    (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
    LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`) over 16
    further steps (``terminal_doublings=4``), batched; only the learned model is used.
-   Lift and solve run twice per step (``sqp_iterations=2``): the second linearisation is
-   along the first solve's plan, not the shifted old one. Both matter for the heavy
+   Lift and solve run several times per step (``sqp_iterations``, 3): each linearisation
+   after the first is along the previous solve's plan, not the shifted old one. Both matter for the heavy
    pendulums (m·g·l/2 ≥ 6 N·m, 3 to 10 times the torque limit) that must be caught with
    little speed to spare: on 150 such instances (gym starts) the CaDM-rule success went
    from 0.21 (one iteration, 4 terminal steps) to 0.39 (two iterations) and 0.45 (both); on
    500 random instances (seed 7) from 76.6 to 83.6 % (gym) and the QP time per step
-   from 0.4 to 0.8 ms. More iterations (3, 5) or a longer terminal (64 steps) did not help;
+   from 0.4 to 0.8 ms. With the energy-pumping excitation and speed weight 0.035 a third
+   iteration (the default, ``sqp_iterations=3``) helped too: on 600 development instances
+   (seeds 7, 17) CaDM 0.880 to 0.897 and strict 0.877 to 0.888 from gym starts, 0.883 to
+   0.897 and 0.885 to 0.898 hanging down, for about 1.5x the planning time; 4 iterations
+   were no better (0.892 / 0.872), nor a terminal of 8 or 32 steps;
 3. **solve**: the condensed QP (:mod:`vcnode.mpc.qp`) with torque bounds ±2 N·m,
    warm-started from the instance's previous plan shifted by one step;
 4. apply the first control. A failed step (identification error, non-finite model, solver
@@ -101,8 +105,8 @@ class LatentMPCConfig:
     #: success rules)
     speed_weight: float = 0.035
     #: re-linearise-and-solve rounds per step in "gauss_newton" mode (1: real-time iteration;
-    #: 2 measured better on heavy pendulums, see the module docstring)
-    sqp_iterations: int = 2
+    #: 2 and then 3 measured better on heavy pendulums, see the module docstring)
+    sqp_iterations: int = 3
     #: fixed lifting, see :func:`vcnode.mpc.cost.lift_cost`: "jacobian" or "fit"
     cost_method: str = "jacobian"
     #: relative ridge added to the lifted Q
@@ -176,12 +180,14 @@ class StepInfo:
 
     ``identify_s``: wall time of the one batched identification call (s);
     ``qp_s (E,)``: per-instance QP time (its share of batched condensing + OSQP), s;
+    ``solve_s (E,)``: mean time of one OSQP solve of the step (NaN where none ran), s;
     ``solved``, ``used_safe_action (E,)`` bool; ``status`` list of E strings;
     ``plan (E, H, nu)`` planned torques; ``z_pred (E, H, nz)`` predicted latents z_1..z_H;
     ``reused_model (E,)`` instances whose context was not informative (kept model used)."""
 
     identify_s: float
     qp_s: np.ndarray
+    solve_s: np.ndarray
     solved: np.ndarray
     used_safe_action: np.ndarray
     status: list[str]
@@ -238,6 +244,7 @@ class LatentMPCController:
         plans = np.empty((E, H, nu))
         z_pred = np.full((E, H, nz), np.nan)
         qp_s = np.zeros(E)
+        osqp_s, n_solves = np.zeros(E), np.zeros(E)
         solved = np.zeros(E, dtype=bool)
         status = ["not_run"] * E
 
@@ -320,6 +327,8 @@ class LatentMPCController:
                         )
                         plans[i], solved[i], status[i] = sol.u, sol.solved, sol.status
                         qp_s[i] += share + sol.solve_time_s
+                        osqp_s[i] += sol.solve_time_s
+                        n_solves[i] += 1
                     warm = plans[sl].copy()
                     tc = time.perf_counter()
             # predicted latents of the plans under each instance's model (batched rollout)
@@ -329,7 +338,8 @@ class LatentMPCController:
         self.plans = plans
         u = plans[:, 0, :].copy()
         info = StepInfo(
-            identify_s=identify_s, qp_s=qp_s, solved=solved, used_safe_action=~solved,
+            identify_s=identify_s, qp_s=qp_s, solve_s=np.where(n_solves > 0, osqp_s / np.maximum(n_solves, 1), np.nan),
+            solved=solved, used_safe_action=~solved,
             status=status, plan=plans, z_pred=z_pred, reused_model=reused,
         )
         return u, info
