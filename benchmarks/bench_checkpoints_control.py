@@ -76,7 +76,9 @@ def main() -> None:
     ap.add_argument("--instances", type=int, default=400)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--start", choices=("gym", "down"), default="gym")
-    ap.add_argument("--excitation", choices=("pump", "perlin"), default="pump")
+    from vcnode.mpc.excitation import EXCITATIONS
+
+    ap.add_argument("--excitation", choices=EXCITATIONS, default=EXCITATIONS[0])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     paths = [str(p) for p in [Path(args.baseline), *checkpoints(args.paths)]]
