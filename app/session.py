@@ -39,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from vcnode.models.predictor import Predictor
-from vcnode.mpc.excitation import EXCITATIONS
+from vcnode.mpc.excitation import check_excitation
 from vcnode.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
 
 JobKind = Literal["identify", "mpc"]
@@ -64,8 +64,7 @@ class ExplorerParams:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         if self.samples < 0:
             raise ValueError(f"samples must be >= 0, got {self.samples}")
-        if self.excitation not in EXCITATIONS:
-            raise ValueError(f"unknown excitation {self.excitation!r}; choose one of {', '.join(EXCITATIONS)}")
+        check_excitation(self.excitation)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ The swing-up depends on the 30-step excitation the model identifies from. With t
 model (on-policy fine-tuned) and the controller's defaults a nominal pendulum hanging down was
 swung up and held (strict rule) after all 12 excitation seeds 0–11; the previous model did
 so after 5 (7 with today's offset-free correction) (measured 2026-12-13); with the planned
-speed weight 0.035 still all 12 (2026-12-14). The single-episode tests use seed 1; the batch
+speed weight 0.035 and three SQP iterations still all 12 (2026-12-14). The single-episode tests use seed 1; the batch
 test asserts at least 10 of the 12 seeds succeed. These tests keep the Perlin excitation;
 ``test_mpc_excitation.py`` runs the default energy pumping."""
 

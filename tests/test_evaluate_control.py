@@ -131,3 +131,14 @@ def test_bad_arguments_give_one_error_line(tmp_path):
         assert proc.returncode == 1, (args, proc.stderr)
         assert needle in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_an_unknown_excitation_is_refused_not_replaced():
+    """A typo must not quietly fall back to the Perlin torques."""
+    from vcnode.evaluate.control import ControlEvalConfig, episode_excitation
+    from vcnode.mpc.excitation import OpenLoopExcitation, excitation_actions
+
+    torques = excitation_actions(0, 2)
+    assert isinstance(episode_excitation(ControlEvalConfig(model="m", excitation="perlin"), torques), OpenLoopExcitation)
+    with pytest.raises(ValueError, match="unknown excitation 'pmup'"):
+        episode_excitation(ControlEvalConfig(model="m", excitation="pmup"), torques)

@@ -171,12 +171,11 @@ def draw_instances(system, n: int, seed: int, excitation_steps: int) -> tuple[np
 
 def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray):
     """The excitation of ``cfg.excitation`` for a chunk whose Perlin torques (from
-    :func:`draw_instances`) are ``perlin_torques (E, excitation_steps, du)``."""
-    from vcnode.mpc.excitation import EnergyPumpExcitation, OpenLoopExcitation
+    :func:`draw_instances`) are ``perlin_torques (E, excitation_steps, du)``; ``ValueError``
+    for an unknown kind."""
+    from vcnode.mpc.excitation import make_excitation
 
-    if cfg.excitation == "pump":
-        return EnergyPumpExcitation(cfg.excitation_steps)
-    return OpenLoopExcitation(perlin_torques)
+    return make_excitation(cfg.excitation, len(perlin_torques), 0, cfg.excitation_steps, torques=perlin_torques)
 
 
 def run_task(task: dict) -> dict:
@@ -258,10 +257,9 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     for s in cfg.starts:
         if s not in STARTS:
             raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
-    from vcnode.mpc.excitation import EXCITATIONS
+    from vcnode.mpc.excitation import check_excitation
 
-    if cfg.excitation not in EXCITATIONS:
-        raise ValueError(f"unknown excitation {cfg.excitation!r}; choose from {', '.join(EXCITATIONS)}")
+    check_excitation(cfg.excitation)
     if cfg.rrd:
         from vcnode.recording.log_eval import check_eval_path
 

@@ -35,7 +35,8 @@ At every control step, for each instance:
    small. A lower weight on speed plans faster, fuller swings. On 600 development instances
    (seeds 7 and 17, 300 each, gym starts, energy-pumping excitation) the CaDM-rule success
    went from 0.867 (w = 0.1) to 0.880 and the strict one from 0.833 to 0.877; hanging-down
-   starts (seed 17) 0.840 to 0.880 and 0.833 to 0.867; 0.02, 0.05 and 0.07 were in between.
+   starts (seed 17) 0.840 to 0.880 and 0.833 to 0.867. 0.05 (both seeds) gave 0.872 / 0.858;
+   on seed 7 alone 0.02 gave 0.883 / 0.870 and 0.07 0.903 / 0.877, against 0.893 / 0.897.
    ``cost_mode="fixed"`` uses one lifted quadratic of the task cost
    (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
    LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`) over 16

@@ -84,14 +84,21 @@ class EnergyPumpExcitation:
         return np.where(obs[:, 0] < 0.0, self.u_max * direction, 0.0)[:, None]
 
 
-def make_excitation(kind: str, n: int, seed: int, steps: int = EXCITATION_STEPS) -> Excitation:
-    """Excitation ``kind`` (one of ``EXCITATIONS``) for ``n`` instances; ``seed`` draws the
-    Perlin torques (unused by ``pump``, which has no randomness)."""
+def check_excitation(kind: str) -> None:
+    """Raise ``ValueError`` naming the choices unless ``kind`` is one of ``EXCITATIONS``."""
+    if kind not in EXCITATIONS:
+        raise ValueError(f"unknown excitation {kind!r}; choose from {', '.join(EXCITATIONS)}")
+
+
+def make_excitation(kind: str, n: int, seed: int, steps: int = EXCITATION_STEPS,
+                    torques: np.ndarray | None = None) -> Excitation:
+    """Excitation ``kind`` (one of ``EXCITATIONS``) for ``n`` instances. ``perlin`` applies
+    ``torques (n, steps, du)`` when given (torques drawn beforehand, e.g. by the evaluation),
+    else draws them from ``seed``; ``pump`` has no randomness and ignores both."""
+    check_excitation(kind)
     if kind == "pump":
         return EnergyPumpExcitation(steps)
-    if kind == "perlin":
-        return OpenLoopExcitation(excitation_actions(seed, n, steps))
-    raise ValueError(f"unknown excitation {kind!r}; choose from {', '.join(EXCITATIONS)}")
+    return OpenLoopExcitation(excitation_actions(seed, n, steps) if torques is None else torques)
 
 
 def as_excitation(excitation: "Excitation | np.ndarray | None") -> Excitation | None:
@@ -102,4 +109,4 @@ def as_excitation(excitation: "Excitation | np.ndarray | None") -> Excitation | 
 
 
 __all__ = ["EXCITATIONS", "EXCITATION_STEPS", "EnergyPumpExcitation", "Excitation", "OpenLoopExcitation",
-           "as_excitation", "excitation_actions", "make_excitation"]
+           "as_excitation", "check_excitation", "excitation_actions", "make_excitation"]
