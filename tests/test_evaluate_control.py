@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from test_controllers import SHIPPED_MODEL
 from vcnode.evaluate.control import success_cadm, success_strict
