@@ -209,7 +209,8 @@ def gauss_newton_stage_costs(
     J = dr @ Jd  # (M, 2, nz)
     Q = J.transpose(0, 2, 1) @ J
     tr = np.trace(Q, axis1=1, axis2=2)
-    Q = Q + (ridge * np.maximum(tr, 1e-12) / nz)[:, None, None] * np.eye(nz)
+    diag = np.arange(nz)
+    Q[:, diag, diag] += (ridge * np.maximum(tr, 1e-12) / nz)[:, None]  # in place: no (M, nz, nz) temporaries
     JJt = J @ J.transpose(0, 2, 1) + 1e-9 * np.eye(2)
     zt = flat.astype(np.float64) - (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, r[:, :, None]))[:, :, 0]
     return Q.reshape(E, K, nz, nz), zt.reshape(E, K, nz)
