@@ -2,8 +2,9 @@
 
 Validation RMSE does not rank checkpoints by what the explorer and ``evaluate control`` care
 about (fine-tunes that lowered it made control worse), so this runs the learned latent MPC of
-every checkpoint given (a checkpoint directory, or a run directory: its ``epoch-*``, ``best``
-and ``last``) on the same instances, with the baseline (default: the shipped model) in the same
+every checkpoint given (a checkpoint directory, an ensemble folder of
+:mod:`vcnode.models.ensemble`, or a run directory: its ``epoch-*``, ``best`` and ``last``) on the
+same instances, with the baseline (default: the shipped model) in the same
 run. Instances: those of ``vcnode-app evaluate control --seed S`` (``draw_instances``: g, m, l
 from the training distribution, Pendulum-v1 starts with ``--start gym`` or hanging down, the
 documented 30-step excitation, ``--excitation``), 200 steps, the default
@@ -32,10 +33,11 @@ HEAVY_TORQUE = 6.0  # N·m of m·g·l/2 from which an instance counts as heavy
 
 
 def checkpoints(paths: list[str]) -> list[Path]:
-    """Expand run directories into their checkpoints (``epoch-*``, ``best``, ``last``)."""
+    """Expand run directories into their checkpoints (``epoch-*``, ``best``, ``last``); a
+    checkpoint or an ensemble folder (``ensemble.json``) stands for itself."""
     out: list[Path] = []
     for p in map(Path, paths):
-        if (p / "weights.safetensors").is_file():
+        if (p / "weights.safetensors").is_file() or (p / "ensemble.json").is_file():
             out.append(p)
             continue
         found = sorted(p.glob("epoch-*")) + [p / n for n in ("best", "last") if (p / n).is_dir()]
@@ -62,7 +64,8 @@ def evaluate(args: tuple[str, int, int, str, str]) -> dict:
                         state0=starts[start], excitation=excitation))
     cadm, strict = out["cadm"], out["strict"]
     heavy = params.prod(axis=1) / 2 >= HEAVY_TORQUE
-    card = json.loads((Path(path) / "card.json").read_text())
+    card_path = Path(path) / "card.json"
+    card = json.loads(card_path.read_text()) if card_path.is_file() else {}
     return dict(path=path, val_rmse=(card.get("metrics") or {}).get("val_rmse"), cadm=cadm.mean(), strict=strict.mean(),
                 heavy_cadm=cadm[heavy].mean(), light_cadm=cadm[~heavy].mean(), heavy_strict=strict[heavy].mean(),
                 light_strict=strict[~heavy].mean(), n_heavy=int(heavy.sum()), ret=out["returns"].mean(),

@@ -21,7 +21,7 @@ from app.commands.mpc_settings import mpc_option, parse_mpc_settings
 
 
 def control(
-    model: str = typer.Option(..., help="Checkpoint folder of the learned model."),
+    model: str = typer.Option(..., help="Checkpoint folder of the learned model, or an ensemble folder (ensemble.json)."),
     instances: str = typer.Option("100", metavar="INT", help="Randomised instances (each runs from both start sets)."),
     seed: str = typer.Option("0", metavar="INT", help="Seed of parameters, start states and excitation."),
     system: str = typer.Option("pendulum", help="Simulated system: pendulum or mujoco-pendulum."),

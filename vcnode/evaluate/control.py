@@ -123,11 +123,12 @@ def _worker_init() -> None:
 
 
 def _predictor(path: str):
+    """The learned model of ``path``: a checkpoint, or an ensemble folder
+    (:mod:`vcnode.models.ensemble`); cached per worker."""
     if path not in _MODEL_CACHE:
-        from vcnode.models.checkpoint import load_checkpoint
-        from vcnode.models.predictor import Predictor
+        from vcnode.models.ensemble import load_predictor
 
-        _MODEL_CACHE[path] = Predictor(load_checkpoint(path))
+        _MODEL_CACHE[path] = load_predictor(path)
     return _MODEL_CACHE[path]
 
 
