@@ -113,12 +113,8 @@ def test_bad_manifests_give_one_readable_error(tmp_path):
     copy = tmp_path / "models" / "member"
     shutil.copytree(SHIPPED_MODEL, copy)
     ens = load_predictor(_write(tmp_path / "models" / "ens", {**good, "members": ["../member"]}))
-    assert isinstance(ens, EnsemblePredictor) and ens.latent_dim == copy_latent_dim(copy)
+    assert isinstance(ens, EnsemblePredictor) and ens.latent_dim == Predictor.load(copy).latent_dim
     assert isinstance(load_predictor(SHIPPED_MODEL), Predictor)
-
-
-def copy_latent_dim(folder: Path) -> int:
-    return Predictor.load(folder).latent_dim
 
 
 def test_the_shipped_ensemble_swings_a_nominal_pendulum_up_from_hanging_down(shipped_ensemble):

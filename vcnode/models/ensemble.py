@@ -9,8 +9,8 @@ window; stacking their latents keeps the model linear, so MPC stays one convex Q
     ∂decode/∂z = [J_1/K, …, J_K/K]
 
 Each member keeps its own normalisation (raw units in and out, as :class:`Predictor`).
-The members' errors near upright are partly independent, so the averaged prediction is more
-accurate there than either (see the README's control section for the measured effect).
+Members whose errors are partly independent predict better on average (the README's control
+section gives the measured effect on the swing-up).
 
 On disk an ensemble is a folder with ``ensemble.json``::
 
@@ -60,11 +60,6 @@ class EnsemblePredictor:
         self.obs_dim, self.action_dim, self.dt = first.obs_dim, first.action_dim, first.dt
         self.cuts = np.cumsum([0] + [m.latent_dim for m in members])
         self.latent_dim = int(self.cuts[-1])
-
-    @property
-    def loaded(self):
-        """The first member's checkpoint (system, card) — what callers that show a model read."""
-        return self.members[0].loaded
 
     def _parts(self, z: np.ndarray) -> list[np.ndarray]:
         z = np.asarray(z, dtype=np.float32)
