@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vcnode.models.ensemble import is_ensemble
+
 HEAVY_TORQUE = 6.0  # N·m of m·g·l/2 from which an instance counts as heavy
 
 
@@ -37,7 +39,7 @@ def checkpoints(paths: list[str]) -> list[Path]:
     checkpoint or an ensemble folder (``ensemble.json``) stands for itself."""
     out: list[Path] = []
     for p in map(Path, paths):
-        if (p / "weights.safetensors").is_file() or (p / "ensemble.json").is_file():
+        if (p / "weights.safetensors").is_file() or is_ensemble(p):
             out.append(p)
             continue
         found = sorted(p.glob("epoch-*")) + [p / n for n in ("best", "last") if (p / n).is_dir()]

@@ -78,7 +78,7 @@ def test_decoding_averages_the_members_and_the_jacobian_is_its_derivative(shippe
         np.testing.assert_allclose(jac[..., i], fd, atol=2e-3, rtol=0.05)
 
 
-def test_an_ensemble_of_one_member_predicts_like_the_member():
+def test_an_ensemble_of_one_member_is_the_member():
     single = shipped_predictor()
     ens = EnsemblePredictor([single])
     x, u = _window(2)

@@ -90,9 +90,6 @@ class EnsemblePredictor:
         k = len(self.members)
         return np.concatenate([m.decoder_jacobian(p) / k for m, p in zip(self.members, self._parts(z))], axis=-1)
 
-    def eigenvalues(self, x_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:
-        return self.identify(x_hist, u_hist).eigenvalues
-
 
 def is_ensemble(directory: str | Path) -> bool:
     """Whether ``directory`` holds an ``ensemble.json``."""

@@ -75,10 +75,10 @@ class EpisodeBatch:
 def _record(info: Any, t: int, identify_s: np.ndarray, qp_s: np.ndarray, safe: np.ndarray,
             solve_s: np.ndarray) -> None:
     if hasattr(info, "qp_s"):
-        solve_s[:, t] = getattr(info, "solve_s", np.nan)
         identify_s[t] = info.identify_s
         qp_s[:, t] = info.qp_s
         safe[:, t] = info.used_safe_action
+        solve_s[:, t] = info.solve_s
 
 
 def run_batch(
