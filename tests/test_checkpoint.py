@@ -181,6 +181,25 @@ def test_decoder_jacobian_matches_finite_differences(saved):
         dz[i] = eps
         fd = (decode_raw(z + dz) - decode_raw(z - dz)) / (2 * eps)
         np.testing.assert_allclose(jac[..., i], fd, rtol=1e-3, atol=1e-4)
+    x, jac2 = pred.decode_with_jacobian(z)  # one pass gives both, identical to the separate calls
+    np.testing.assert_array_equal(jac2, jac)
+    np.testing.assert_array_equal(x, pred.decode(z))
+
+
+def test_mlp_jacobian_equals_autograd():
+    """MLP.value_and_jacobian (masks and reverse products) against torch.func.jacrev."""
+    from torch.func import jacrev, vmap
+
+    from vcnode.models.layers import MLP
+
+    torch.manual_seed(3)
+    mlp = MLP(6, 3, hidden=32, hidden_layers=4).double()
+    x = torch.randn(50, 6, dtype=torch.float64)
+    with torch.no_grad():
+        y, jac = mlp.value_and_jacobian(x)
+        assert jac.shape == (50, 3, 6)
+        torch.testing.assert_close(y, mlp(x), rtol=0, atol=1e-12)
+        torch.testing.assert_close(jac, vmap(jacrev(mlp))(x), rtol=0, atol=1e-12)
 
 
 def test_predictor_rejects_bad_shapes(saved):

@@ -193,3 +193,57 @@ def test_condense_with_per_step_weights_and_targets():
 
     U = rng.uniform(-2, 2, size=H)
     np.testing.assert_allclose(0.5 * U @ cq.P[0] @ U + cq.q[0] @ U, cost(U) - cost(np.zeros(H)), rtol=1e-9)
+
+
+@pytest.mark.parametrize("nu,p", [(1, 2), (2, 3)])
+def test_factored_condense_equals_the_dense_one(nu, p):
+    """Stage weights J_kᵀJ_k + ρ_k I given as factors condense to the same P, q, Γ and free
+    trajectory as the dense recursion, for a batch with per-instance systems."""
+    from vcnode.mpc.cost import factored_weights
+    from vcnode.mpc.qp import condense_factored
+
+    rng = np.random.default_rng(11)
+    E, nz = 3, 6
+    A = np.eye(nz) + 0.1 * rng.normal(size=(E, nz, nz))
+    B = rng.normal(size=(E, nz, nu))
+    o, z0 = rng.normal(size=(E, nz)), rng.normal(size=(E, nz))
+    J, rho, zt = rng.normal(size=(E, H, p, nz)), rng.uniform(1e-3, 1e-1, size=(E, H)), rng.normal(size=(E, H, nz))
+    M = rng.normal(size=(E, nz, nz))
+    Qf = M @ M.transpose(0, 2, 1)
+    R = np.diag(rng.uniform(0.01, 0.1, nu))
+    dense = condense(A, B, o, z0, zt, factored_weights(J, rho), R, Qf, H)
+    fact = condense_factored(A, B, o, z0, zt, J, rho, R, Qf, H)
+    for name in ("P", "q", "gamma", "free"):
+        a, b = getattr(dense, name), getattr(fact, name)
+        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-10 * np.abs(a).max(), err_msg=name)
+    assert condense_factored(A, B, o, z0, zt, J, rho, R, Qf, H, with_gamma=False).gamma is None
+
+
+@pytest.mark.parametrize("doublings", [0, 1, 4])
+def test_riccati_terminal_is_the_lqr_cost_to_go(doublings):
+    """Qf is the optimal cost of 2^doublings steps: z₀ᵀ Qf z₀ = min over u of
+    Σ_{k<N} (z_kᵀ Q z_k + u_kᵀ R u_k) + z_Nᵀ Q z_N with N = 2^doublings - 1 controls, found here
+    by least squares over the stacked controls (an independent route)."""
+    from vcnode.mpc.cost import riccati_terminal
+
+    rng, A, B, Q, R, _ = _system(5, 12)
+    N = 2**doublings - 1
+    Qf = riccati_terminal(A[None], B[None], Q, R, doublings)[0]
+    np.testing.assert_allclose(Qf, Qf.T, atol=1e-12)
+    for _ in range(3):
+        z0 = rng.normal(size=5)
+        if N == 0:
+            np.testing.assert_allclose(z0 @ Qf @ z0, z0 @ Q @ z0, rtol=1e-12)
+            continue
+        # z_k = A^k z0 + Σ_{j<k} A^{k-1-j} B u_j, k = 0 … N: rows of (Φ z0 + G U)
+        Phi = np.stack([np.linalg.matrix_power(A, k) @ z0 for k in range(N + 1)])
+        G = np.zeros((N + 1, 5, N))
+        for k in range(N + 1):
+            for j in range(k):
+                G[k, :, j] = (np.linalg.matrix_power(A, k - 1 - j) @ B)[:, 0]
+        Lq = np.linalg.cholesky(Q).T  # ‖Lq z‖² = zᵀ Q z
+        rows = np.concatenate([np.einsum("ij,kjn->kin", Lq, G).reshape(-1, N), np.sqrt(R[0, 0]) * np.eye(N)])
+        rhs = np.concatenate([-(Phi @ Lq.T).reshape(-1), np.zeros(N)])
+        U, *_ = np.linalg.lstsq(rows, rhs, rcond=None)
+        best = np.sum((rows @ U - rhs) ** 2)
+        np.testing.assert_allclose(z0 @ Qf @ z0, best, rtol=1e-8)

@@ -41,7 +41,8 @@ class EnsemblePredictor:
     ``identify(x_hist (B,N,dx), u_hist (B,N,du)) -> Identified`` with ``A_d (B,nz,nz)``
     block-diagonal, ``B_d (B,nz,du)``, ``o_d (B,nz)``, ``eigenvalues (B,nz)`` (all members',
     |λ| descending), ``d_mean, d_std`` of the first member; ``encode (…,dx) -> (…,nz)``,
-    ``decode (…,nz) -> (…,dx)``, ``decoder_jacobian (…,nz) -> (…,dx,nz)``; raw units.
+    ``decode (…,nz) -> (…,dx)``, ``decoder_jacobian (…,nz) -> (…,dx,nz)``,
+    ``decode_with_jacobian`` (both); raw units.
     """
 
     def __init__(self, members: list[Predictor]) -> None:
@@ -86,9 +87,14 @@ class EnsemblePredictor:
     def decode(self, z: np.ndarray) -> np.ndarray:
         return np.mean([m.decode(p) for m, p in zip(self.members, self._parts(z))], axis=0).astype(np.float32)
 
-    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray:
+    def decode_with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = len(self.members)
-        return np.concatenate([m.decoder_jacobian(p) / k for m, p in zip(self.members, self._parts(z))], axis=-1)
+        parts = [m.decode_with_jacobian(p) for m, p in zip(self.members, self._parts(z))]
+        x = np.mean([x for x, _ in parts], axis=0).astype(np.float32)
+        return x, np.concatenate([j / k for _, j in parts], axis=-1)
+
+    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray:
+        return self.decode_with_jacobian(z)[1]
 
 
 def is_ensemble(directory: str | Path) -> bool:

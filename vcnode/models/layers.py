@@ -24,6 +24,26 @@ class MLP(nn.Sequential):
         self.in_dim = in_dim
         self.out_dim = out_dim
 
+    def value_and_jacobian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Output ``(M, out)`` and Jacobian ``∂out/∂x (M, out, in)`` at ``x (M, in)``.
+
+        One forward pass keeps each ReLU's mask; the Jacobian is the reverse product
+        ``W_L D_{L-1} W_{L-1} … D_1 W_1`` (``D`` the masks, ReLU'(0) = 0 as in autograd),
+        ``out`` rows at a time: for out ≪ in this costs a few forward passes, no autograd."""
+        linears = [m for m in self if isinstance(m, nn.Linear)]
+        masks = []
+        h = x
+        for lin in linears[:-1]:
+            h = lin(h)
+            masks.append((h > 0).to(h.dtype))
+            h = h.clamp_min(0.0)
+        y = linears[-1](h)
+        M, out = len(x), self.out_dim
+        jac = linears[-1].weight.expand(M, -1, -1)  # (M, out, hidden)
+        for lin, mask in zip(reversed(linears[:-1]), reversed(masks)):
+            jac = ((jac * mask[:, None, :]).reshape(M * out, -1) @ lin.weight).reshape(M, out, -1)
+        return y, jac
+
 
 class DynamicsEncoder(nn.Module):
     """Bidirectional LSTM over a context sequence -> Gaussian posterior over the embedding d.

@@ -20,6 +20,7 @@ import torch
 from torch.func import jacrev, vmap
 
 from vcnode.models.checkpoint import Loaded, load_checkpoint, normalizers_from_dict
+from vcnode.models.layers import MLP
 
 
 @dataclass
@@ -133,13 +134,26 @@ class Predictor:
         return self.x_norm.inverse(out).astype(np.float32)
 
     @torch.no_grad()
-    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray:
-        """∂ x_raw / ∂ z at each latent: ``z (..., nz)`` -> ``(..., dx, nz)``."""
+    def decode_with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw states ``(..., dx)`` and ``∂ x_raw / ∂ z`` ``(..., dx, nz)`` at each latent
+        ``z (..., nz)``, from one pass (a ReLU-MLP decoder's Jacobian is formed directly,
+        see :meth:`MLP.value_and_jacobian`; any other decoder goes through autograd)."""
         zt = self._z(z)
         lead = zt.shape[:-1]
-        jac = vmap(jacrev(self.model.decode))(zt.reshape(-1, self.latent_dim))  # (M, dx, nz)
+        flat = zt.reshape(-1, self.latent_dim)
+        decoder = getattr(self.model, "decoder", None)
+        if isinstance(decoder, MLP):
+            out, jac = decoder.value_and_jacobian(flat)  # (M, dx), (M, dx, nz)
+        else:
+            out, jac = self.model.decode(flat), vmap(jacrev(self.model.decode))(flat)
+        x = self.x_norm.inverse(out.numpy().astype(np.float64)).astype(np.float32)
         scale = torch.as_tensor(self.x_norm.scale, dtype=torch.float32).unsqueeze(-1)
-        return (jac * scale).reshape(*lead, self.obs_dim, self.latent_dim).numpy()
+        jac = (jac * scale).reshape(*lead, self.obs_dim, self.latent_dim).numpy()
+        return x.reshape(*lead, self.obs_dim), jac
+
+    def decoder_jacobian(self, z: np.ndarray) -> np.ndarray:
+        """∂ x_raw / ∂ z at each latent: ``z (..., nz)`` -> ``(..., dx, nz)``."""
+        return self.decode_with_jacobian(z)[1]
 
     @torch.no_grad()
     def eigenvalues(self, x_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:

@@ -24,7 +24,8 @@ At every control step, for each instance:
    rolls the warm plan (previous plan shifted) out from ``z_0``; along that latent
    trajectory the task cost ``θ² + 0.1 θ̇²`` of the *decoded* state is linearised
    (Gauss–Newton), giving per-step weights ``Q_k`` and targets ``z_t,k``
-   (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`) — a fixed quadratic in z cannot
+   (:func:`vcnode.mpc.cost.gauss_newton_factors`, condensed from the factors by
+   :func:`vcnode.mpc.qp.condense_factored`) — a fixed quadratic in z cannot
    follow θ² far from upright because the encoder is nonlinear (a fixed lift can even
    make hanging down a local minimum). **Speed weight:** the planned stage cost is
    ``θ² + w θ̇²`` with ``w = speed_weight = 0.035`` rather than the task's 0.1 (the torque
@@ -71,8 +72,9 @@ from typing import Protocol
 
 import numpy as np
 
-from vcnode.mpc.cost import LatentCost, decoded_target, gauss_newton_stage_costs, latent_box, lift_cost, riccati_terminal
-from vcnode.mpc.qp import LatentQP, QPSettings, condense
+from vcnode.mpc.cost import (LatentCost, decoded_target, factored_weights, gauss_newton_factors, latent_box, lift_cost,
+                             riccati_terminal)
+from vcnode.mpc.qp import LatentQP, QPSettings, condense, condense_factored
 
 
 class IdentifyingModel(Protocol):
@@ -88,6 +90,8 @@ class IdentifyingModel(Protocol):
 
     def decoder_jacobian(self, z: np.ndarray) -> np.ndarray: ...
 
+    def decode_with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
 
 @dataclass(frozen=True)
 class LatentMPCConfig:
@@ -98,7 +102,7 @@ class LatentMPCConfig:
     #: history length used for identification (the model's context: 30)
     history: int = 30
     #: "gauss_newton": the task cost re-linearised every step along the model's predicted
-    #: trajectory (:func:`vcnode.mpc.cost.gauss_newton_stage_costs`); "fixed": one lifted
+    #: trajectory (:func:`vcnode.mpc.cost.gauss_newton_factors`); "fixed": one lifted
     #: quadratic (``cost_method``) for the whole episode
     cost_mode: str = "gauss_newton"
     #: weight of θ̇² in the planned stage cost of "gauss_newton" mode (the task's is 0.1; see
@@ -307,13 +311,16 @@ class LatentMPCController:
                 for it in range(iterations):
                     if cfg.cost_mode == "gauss_newton":
                         # re-linearise the task cost along the model's rollout of the warm plan
-                        Qk, z_t = gauss_newton_stage_costs(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
+                        J, rho, z_t = gauss_newton_factors(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
                                                            speed_weight=cfg.speed_weight, target=self.gn_target)
-                        Qf = riccati_terminal(Ac, Bc, Qk[:, -1], self.cost.R, cfg.terminal_doublings)
+                        Qf = riccati_terminal(Ac, Bc, factored_weights(J[:, -1], rho[:, -1]), self.cost.R,
+                                              cfg.terminal_doublings)
+                        cq = condense_factored(Ac, Bc, oc, zc, z_t, J, rho, self.cost.R, Qf, H,
+                                               with_gamma=cfg.state_bounds)
                     else:
-                        Qk, z_t = self.cost.Q, self.cost.z_ref
                         Qf = riccati_terminal(Ac, Bc, self.cost.Q, self.cost.R, cfg.terminal_doublings)
-                    cq = condense(Ac, Bc, oc, zc, z_t, Qk, self.cost.R, Qf, H, with_gamma=cfg.state_bounds)
+                        cq = condense(Ac, Bc, oc, zc, self.cost.z_ref, self.cost.Q, self.cost.R, Qf, H,
+                                      with_gamma=cfg.state_bounds)
                     share = (time.perf_counter() - tc) / (sl.stop - sl.start)
                     tc = time.perf_counter()
                     for j, i in enumerate(range(sl.start, sl.stop)):

@@ -26,20 +26,22 @@ cost globally as well as a quadratic in z can; the Jacobian lift is exact only n
 ``R = 0.001`` on the raw torque (the model's B acts on raw torque). A quadratic in z cannot
 wrap angles, so neither lift is exact far from upright: this is a limit of the latent space.
 
-**Re-linearised lifting** (:func:`gauss_newton_stage_costs`, the controller's default).
+**Re-linearised lifting** (:func:`gauss_newton_factors`, the controller's default).
 A fixed quadratic in z follows θ² only near upright: the encoder is nonlinear, and with a
 trained model the Jacobian lift was measured non-monotone in |θ| (cheaper hanging down
 than at θ = 2), which leaves MPC no reason to swing up. Instead, every step, along the
 latent trajectory the model predicts for the warm plan, the residual
 ``r = (wrap(θ - θ*), √0.1 (θ̇ - θ̇*))`` of the *decoded* state is linearised
-(Gauss–Newton: ``Q_k = J_kᵀ J_k``, targets ``z_t,k``), so the latent cost equals the task
+(Gauss–Newton: ``Q_k = J_kᵀ J_k`` plus a small ridge, kept as the factors ``J_k``; targets
+``z_t,k``), so the latent cost equals the task
 cost at the linearisation points and the QP stays convex. ``(θ*, θ̇*)`` is the decoded
 target :func:`decoded_target`, so ``z* = encode(upright)`` costs exactly zero.
 
 **Terminal cost** (documented extension; only the identified model is used): ``Qf`` is the
 cost-to-go of the identified linear latent system under LQR over ``2^doublings`` further
-steps past the horizon, from the structure-preserving doubling algorithm on
-``(A_d, B_d, Q, R)`` (batched, a few 16×16 solves per doubling). With ``doublings = 0``
+steps past the horizon, from ``2^doublings - 1`` steps of the Riccati recursion on
+``(A_d, B_d, Q, R)`` (batched; the name keeps the doubling algorithm's count, which reaches
+the same matrix). With ``doublings = 0``
 ``Qf = Q``. Non-finite or huge results (an unstable uncontrollable mode of the model) fall
 back to ``Qf = Q`` for that instance.
 """
@@ -65,6 +67,8 @@ class LatentModel(Protocol):
     def decode(self, z: np.ndarray) -> np.ndarray: ...
 
     def decoder_jacobian(self, z: np.ndarray) -> np.ndarray: ...
+
+    def decode_with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @dataclass
@@ -137,32 +141,31 @@ def riccati_terminal(
     max_ratio: float = 1e6,
 ) -> np.ndarray:
     """Terminal weights ``Qf (E, nz, nz)``: LQR cost-to-go of ``(A_d (E,nz,nz), B_d (E,nz,nu))``
-    over ``2^doublings`` steps with stage cost ``zᵀQz + uᵀRu`` (structure-preserving doubling:
-    ``A ← A (I + G H)⁻¹ A``, ``G ← G + A (I + G H)⁻¹ G Aᵀ``, ``H ← H + Aᵀ H (I + G H)⁻¹ A``
-    from ``A = A_d``, ``G = B R⁻¹ Bᵀ``, ``H = Q``). Instances whose result is non-finite or
-    exceeds ``max_ratio · ‖Q‖`` get ``Qf = Q``."""
+    over ``2^doublings`` steps with stage cost ``zᵀQz + uᵀRu``, from ``2^doublings - 1`` steps
+    of the Riccati recursion ``X ← Q + Aᵀ X A - Aᵀ X B (R + Bᵀ X B)⁻¹ Bᵀ X A`` from ``X = Q``
+    (what the doubling algorithm reaches in ``doublings`` steps; for a few controls the
+    recursion needs only matrix products and nu × nu solves, so batched it is the faster of
+    the two). Instances whose result is non-finite or exceeds ``max_ratio · ‖Q‖`` get
+    ``Qf = Q``."""
     A = np.asarray(A_d, dtype=np.float64)
     B = np.asarray(B_d, dtype=np.float64)
     E, nz, _ = B.shape
     Qb = np.broadcast_to(np.asarray(Q, dtype=np.float64), (E, nz, nz))
-    if doublings <= 0:
-        return Qb.copy()
-    Rinv = np.linalg.inv(np.asarray(R, dtype=np.float64))
-    G = B @ Rinv @ B.transpose(0, 2, 1)
-    Hm = Qb.copy()
-    I = np.eye(nz)
+    R = np.asarray(R, dtype=np.float64)
+    X = Qb.copy()
+    At, Bt = A.transpose(0, 2, 1), B.transpose(0, 2, 1)
     with np.errstate(all="ignore"):
-        for _ in range(doublings):
-            W = np.linalg.solve(I + G @ Hm, np.concatenate([A, G], axis=2))  # (I+GH)⁻¹ [A, G]
-            WA, WG = W[:, :, :nz], W[:, :, nz:]
-            At = A.transpose(0, 2, 1)
-            A, G, Hm = A @ WA, G + A @ WG @ At, Hm + At @ Hm @ WA
-            Hm = 0.5 * (Hm + Hm.transpose(0, 2, 1))
+        for _ in range(2 ** max(doublings, 0) - 1):
+            XA = X @ A
+            BtXA = Bt @ XA  # (E, nu, nz)
+            gain = np.linalg.solve(R + Bt @ (X @ B), BtXA)  # (R + Bᵀ X B)⁻¹ Bᵀ X A
+            X = Qb + At @ XA - np.einsum("eai,eaj->eij", BtXA, gain)
+        X = 0.5 * (X + X.transpose(0, 2, 1))
     norm_q = np.linalg.norm(Qb, axis=(1, 2))
-    bad = ~np.all(np.isfinite(Hm), axis=(1, 2))
-    bad |= np.linalg.norm(np.nan_to_num(Hm), axis=(1, 2)) > max_ratio * norm_q
-    Hm[bad] = Qb[bad]
-    return Hm
+    bad = ~np.all(np.isfinite(X), axis=(1, 2))
+    bad |= np.linalg.norm(np.nan_to_num(X), axis=(1, 2)) > max_ratio * norm_q
+    X[bad] = Qb[bad]
+    return X
 
 
 def decoded_target(model: LatentModel) -> np.ndarray:
@@ -175,29 +178,32 @@ def decoded_target(model: LatentModel) -> np.ndarray:
     return np.array([np.arctan2(x[1], x[0]), x[2]])
 
 
-def gauss_newton_stage_costs(
+def gauss_newton_factors(
     model: LatentModel,
     z_bar: np.ndarray,
     ridge: float = 1e-3,
     speed_weight: float = 0.1,
     target: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The task cost re-linearised along a predicted latent trajectory (Gauss–Newton).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The task cost re-linearised along a predicted latent trajectory (Gauss–Newton), in
+    factored form.
 
     ``θ² + 0.1 θ̇² = ‖r(x)‖²`` with the residual ``r = (wrap(θ - θ*), √0.1 (θ̇ - θ̇*))``,
     ``θ = atan2(sin, cos)`` and ``θ̇`` of the decoded observation and ``(θ*, θ̇*)`` =
     ``target`` (default :func:`decoded_target`; pass ``(0, 0)`` for the raw task cost).
     Around each ``z̄`` (``z_bar (E,K,nz)``):
     ``r(decode(z)) ≈ r̄ + J (z - z̄)`` with ``J = ∂r/∂x · ∂decode/∂z`` (2 × nz), so the stage
-    cost is ``(z - z_t)ᵀ Q (z - z_t) + const`` with ``Q = JᵀJ`` (+ ridge) and the target
-    ``z_t = z̄ - Jᵀ (J Jᵀ)⁻¹ r̄`` (the nearest latent where the linearised residual vanishes).
-    At ``θ̄ = ±π`` the wrapped angle picks one way round, which starts a swing.
-    Returns ``Q (E,K,nz,nz)``, ``z_t (E,K,nz)``, float64."""
+    cost is ``(z - z_t)ᵀ Q (z - z_t) + const`` with ``Q = JᵀJ + ρ I`` (``ρ`` the relative
+    ridge ``ridge · tr(JᵀJ) / nz``) and the target ``z_t = z̄ - Jᵀ (J Jᵀ)⁻¹ r̄`` (the nearest
+    latent where the linearised residual vanishes). At ``θ̄ = ±π`` the wrapped angle picks
+    one way round, which starts a swing.
+    Returns ``J (E,K,2,nz)``, ``ρ (E,K)``, ``z_t (E,K,nz)``, float64; :func:`gauss_newton_stage_costs`
+    forms ``Q`` from them."""
     zb = np.asarray(z_bar, dtype=np.float64)
     E, K, nz = zb.shape
     flat = zb.reshape(-1, nz).astype(np.float32)
-    x = np.asarray(model.decode(flat), dtype=np.float64)  # (M, 3)
-    Jd = np.asarray(model.decoder_jacobian(flat), dtype=np.float64)  # (M, 3, nz)
+    x, Jd = model.decode_with_jacobian(flat)  # (M, 3), (M, 3, nz)
+    x, Jd = np.asarray(x, dtype=np.float64), np.asarray(Jd, dtype=np.float64)
     c, sn, w = x[:, 0], x[:, 1], x[:, 2]
     rho = np.maximum(c**2 + sn**2, 1e-6)
     sw = np.sqrt(speed_weight)
@@ -207,13 +213,31 @@ def gauss_newton_stage_costs(
     dr = np.zeros((len(x), 2, 3))
     dr[:, 0, 0], dr[:, 0, 1], dr[:, 1, 2] = -sn / rho, c / rho, sw
     J = dr @ Jd  # (M, 2, nz)
-    Q = J.transpose(0, 2, 1) @ J
-    tr = np.trace(Q, axis1=1, axis2=2)
-    diag = np.arange(nz)
-    Q[:, diag, diag] += (ridge * np.maximum(tr, 1e-12) / nz)[:, None]  # in place: no (M, nz, nz) temporaries
+    ridge_k = ridge * np.maximum(np.einsum("mij,mij->m", J, J), 1e-12) / nz  # tr(JᵀJ) = ‖J‖²_F
     JJt = J @ J.transpose(0, 2, 1) + 1e-9 * np.eye(2)
     zt = flat.astype(np.float64) - (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, r[:, :, None]))[:, :, 0]
-    return Q.reshape(E, K, nz, nz), zt.reshape(E, K, nz)
+    return J.reshape(E, K, 2, nz), ridge_k.reshape(E, K), zt.reshape(E, K, nz)
+
+
+def factored_weights(J: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """``Q = JᵀJ + ρ I``: ``J (..., p, nz)``, ``ρ (...)`` -> ``(..., nz, nz)``."""
+    Q = np.swapaxes(J, -1, -2) @ J
+    nz = Q.shape[-1]
+    diag = np.arange(nz)
+    Q[..., diag, diag] += rho[..., None]  # in place: no (..., nz, nz) temporaries
+    return Q
+
+
+def gauss_newton_stage_costs(
+    model: LatentModel,
+    z_bar: np.ndarray,
+    ridge: float = 1e-3,
+    speed_weight: float = 0.1,
+    target: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gauss_newton_factors` with the weights formed: ``Q (E,K,nz,nz)``, ``z_t (E,K,nz)``."""
+    J, rho, zt = gauss_newton_factors(model, z_bar, ridge, speed_weight, target)
+    return factored_weights(J, rho), zt
 
 
 def latent_box(
@@ -232,5 +256,5 @@ def latent_box(
 
 __all__ = [
     "LatentCost", "LatentModel", "R_TORQUE", "W_OBS", "X_TARGET",
-    "decoded_target", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
+    "decoded_target", "factored_weights", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
 ]

@@ -124,16 +124,7 @@ def condense(
     Qf = np.broadcast_to(np.asarray(Qf, dtype=np.float64), (E, nz, nz))
     R = np.broadcast_to(np.asarray(R, dtype=np.float64), (E, nu, nu))
 
-    # powers: AkB[k] = A^k B, free[k] = z_{k+1} under zero control, k = 0 … H-1
-    AkB = np.empty((E, H, nz, nu))
-    free = np.empty((E, H, nz))
-    AkB[:, 0] = B
-    z = z0[:, :, None]
-    for k in range(H):
-        z = A @ z + o[:, :, None]
-        free[:, k] = z[:, :, 0]
-        if k > 0:
-            AkB[:, k] = A @ AkB[:, k - 1]
+    AkB, free = _powers_and_free(A, B, o, z0, H)
     err = free - zr
 
     # backward recursion: LB[j] = L_j B, m[j]
@@ -160,13 +151,94 @@ def condense(
     P = 0.5 * (P + P.transpose(0, 2, 1))
     q = 2.0 * np.einsum("ena,ejn->eja", B, m).reshape(E, H * nu)
 
-    gamma = None
-    if with_gamma:
-        g = np.zeros((E, H, nz, H, nu))
-        for i in range(H):  # row block i is z_{i+1}: Γ[i, j] = A^{i-j} B for j ≤ i
-            g[:, i, :, : i + 1, :] = AkB[:, i::-1].transpose(0, 2, 1, 3)
-        gamma = g.reshape(E, H * nz, H * nu)
+    gamma = _gamma(AkB) if with_gamma else None
     return CondensedQP(P=P, q=q, gamma=gamma, free=free.reshape(E, H * nz))
+
+
+def condense_factored(
+    A_d: np.ndarray,
+    B_d: np.ndarray,
+    o_d: np.ndarray,
+    z0: np.ndarray,
+    z_ref: np.ndarray,
+    J: np.ndarray,
+    rho: np.ndarray,
+    R: np.ndarray,
+    Qf: np.ndarray,
+    horizon: int,
+    with_gamma: bool = True,
+) -> CondensedQP:
+    """:func:`condense` for stage weights given by low-rank factors, ``Q_k = J_kᵀ J_k + ρ_k I``
+    (``J (E,H,p,nz)``, ``ρ (E,H)`` for z_1..z_H, the last step using ``Qf (E,nz,nz)`` instead;
+    ``z_ref (E,H,nz)``; the Gauss–Newton cost of :func:`vcnode.mpc.cost.gauss_newton_factors`
+    has p = 2). Same problem, same result to rounding. With ``e_k = free_k - z_ref,k``
+    (0-based stages, ``K = H - 1`` the terminal one)
+
+        P / 2 = R̄ + Σ_{k<K} [(J_k Γ_k)ᵀ (J_k Γ_k) + ρ_k Γ_kᵀ Γ_k] + Γ_Kᵀ Qf Γ_K
+        q / 2 = Σ_{k<K} [(J_k Γ_k)ᵀ J_k e_k + ρ_k Γ_kᵀ e_k] + Γ_Kᵀ Qf e_K
+
+    summed stage by stage as ``Γ_kᵀ Q_k Γ_k`` with ``Γ_k = [A^k B … B]`` the block row of
+    z_{k+1}, so no ``Q_k`` is formed and the work per instance grows as ``H³ nz`` (thin
+    products) instead of the dense recursion's ``H nz³``."""
+    A = np.asarray(A_d, dtype=np.float64)
+    B = np.asarray(B_d, dtype=np.float64)
+    E, nz, nu = B.shape
+    H, K = horizon, horizon - 1
+    o = np.asarray(o_d, dtype=np.float64).reshape(E, nz)
+    z0 = np.asarray(z0, dtype=np.float64).reshape(E, nz)
+    zr = np.broadcast_to(np.asarray(z_ref, dtype=np.float64), (E, H, nz))
+    J = np.asarray(J, dtype=np.float64)
+    rho = np.asarray(rho, dtype=np.float64)
+    Qf = np.broadcast_to(np.asarray(Qf, dtype=np.float64), (E, nz, nz))
+    R = np.broadcast_to(np.asarray(R, dtype=np.float64), (E, nu, nu))
+
+    AkB, free = _powers_and_free(A, B, o, z0, H)  # AkB[:, d] = A^d B
+    err = free - zr
+    P = np.einsum("ij,eab->eiajb", np.eye(H), R).reshape(E, H * nu, H * nu)  # R̄ = blkdiag(R … R)
+    q = np.zeros((E, H * nu, 1))
+    for k in range(H):
+        c = (k + 1) * nu  # z_{k+1} depends on u_0 … u_k
+        G = AkB[:, k::-1].transpose(0, 2, 1, 3).reshape(E, nz, c)  # Γ_k (E, nz, c)
+        Gt, e = G.transpose(0, 2, 1), err[:, k, :, None]
+        if k < K:
+            JG = J[:, k] @ G  # (E, p, c)
+            JGt, r = JG.transpose(0, 2, 1), rho[:, k, None, None]
+            P[:, :c, :c] += JGt @ JG + r * (Gt @ G)
+            q[:, :c] += JGt @ (J[:, k] @ e) + r * (Gt @ e)
+        else:
+            QG = Qf @ G
+            P[:, :c, :c] += Gt @ QG
+            q[:, :c] += QG.transpose(0, 2, 1) @ e
+    P = 2.0 * P
+    P = 0.5 * (P + P.transpose(0, 2, 1))
+    gamma = _gamma(AkB) if with_gamma else None
+    return CondensedQP(P=P, q=2.0 * q[:, :, 0], gamma=gamma, free=free.reshape(E, H * nz))
+
+
+def _powers_and_free(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, H: int):
+    """``AkB (E,H,nz,nu)`` with ``AkB[:, k] = A^k B`` and ``free (E,H,nz)``, the latents
+    z_1..z_H under zero control, k = 0 … H-1."""
+    E, nz, nu = B.shape
+    AkB = np.empty((E, H, nz, nu))
+    free = np.empty((E, H, nz))
+    AkB[:, 0] = B
+    z = z0[:, :, None]
+    for k in range(H):
+        z = A @ z + o[:, :, None]
+        free[:, k] = z[:, :, 0]
+        if k > 0:
+            AkB[:, k] = A @ AkB[:, k - 1]
+    return AkB, free
+
+
+def _gamma(AkB: np.ndarray) -> np.ndarray:
+    """The condensed input matrix ``Γ (E, H·nz, H·nu)``: row block i is z_{i+1},
+    ``Γ[i, j] = A^{i-j} B`` for ``j ≤ i``, from ``AkB (E,H,nz,nu)``."""
+    E, H, nz, nu = AkB.shape
+    g = np.zeros((E, H, nz, H, nu))
+    for i in range(H):
+        g[:, i, :, : i + 1, :] = AkB[:, i::-1].transpose(0, 2, 1, 3)
+    return g.reshape(E, H * nz, H * nu)
 
 
 def _upper_pattern(n: int) -> tuple[np.ndarray, np.ndarray]:
