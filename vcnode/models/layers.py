@@ -29,7 +29,8 @@ class MLP(nn.Sequential):
 
         One forward pass keeps each ReLU's mask; the Jacobian is the reverse product
         ``W_L D_{L-1} W_{L-1} … D_1 W_1`` (``D`` the masks, ReLU'(0) = 0 as in autograd),
-        ``out`` rows at a time: for out ≪ in this costs a few forward passes, no autograd."""
+        ``out`` rows at a time: with few outputs (out ≪ hidden) this costs about ``out`` forward
+        passes and needs no autograd."""
         linears = [m for m in self if isinstance(m, nn.Linear)]
         masks = []
         h = x
