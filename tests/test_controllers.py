@@ -171,3 +171,49 @@ class _Hold:
     def act_batch(self, obs_history, u_history, obs):
         self.t += 1
         return np.full((len(obs), 1), 0.5 * np.sin(0.3 * self.t)), {}
+
+
+def test_round_trip_target_makes_the_lifted_cost_of_the_current_state_its_task_cost():
+    """With the state's own autoencoder round-trip error as the zero of the residual, the
+    Gauss–Newton cost at ``encode(x)`` is exactly ``θ² + w θ̇²`` of the observed x (the
+    shipped decoder reads states near upright off by a few hundredths of a radian, so the
+    global target alone is not), and per-instance targets equal one call per instance."""
+    from vcnode.mpc.cost import gauss_newton_factors, round_trip_target
+
+    model = shipped_predictor()
+    th = np.array([-0.1, -0.07, 0.0, 0.05, 0.15])
+    w = np.array([0.0, 0.2, -0.3, 0.0, 0.5])
+    obs = np.stack([np.cos(th), np.sin(th), w], axis=1)
+    target = round_trip_target(model, obs)
+    assert target.shape == (5, 2) and np.abs(target[1, 0]) > 0.01  # the shipped decoder's error at -0.07 rad
+    z_bar = model.encode(obs)[:, None].astype(np.float64)  # (E, K=1, nz)
+    J, rho, z_t = gauss_newton_factors(model, z_bar, ridge=0.0, speed_weight=0.035, target=target)
+    # the linearised residual at z̄ is r̄ = J (z̄ - z_t), so its cost is ‖J (z̄ - z_t)‖²
+    r = np.einsum("ekij,ekj->eki", J, z_bar - z_t)[:, 0]
+    np.testing.assert_allclose((r ** 2).sum(axis=1), th ** 2 + 0.035 * w ** 2, rtol=1e-4, atol=1e-7)
+    for e in (0, 3):
+        one = gauss_newton_factors(model, z_bar[e:e + 1], ridge=0.0, speed_weight=0.035, target=target[e])
+        np.testing.assert_allclose(one[2][0], z_t[e], rtol=1e-4, atol=1e-5)  # float32 decoder, batch of 1
+
+
+def test_the_held_round_trip_target_holds_the_pendulum_nearer_upright():
+    """Closed loop on randomised pendulums: with the decoder's error at the target as the
+    residual's zero, the shipped model holds them a few hundredths of a radian off upright
+    (it reads -0.07 rad as -0.03); with the error at the held state itself (the default)
+    the hold is nearer upright."""
+    from vcnode.data.randomize import sample_params
+    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+    from vcnode.mpc.excitation import make_excitation
+
+    model = shipped_predictor()
+    system, E = Pendulum(), 8
+    params = sample_params(system, E, np.random.default_rng(5))
+    params[:, 1] = np.minimum(params[:, 1], 1.0)  # light enough for every instance to be held
+    state0 = system.initial_state(np.random.default_rng(6), E, "gym")
+    assert LatentMPCConfig().round_trip == "held"
+    episodes = {mode: run_batch(system, params, state0, LatentMPCController(model, LatentMPCConfig(round_trip=mode)),
+                                steps=200, excitation=make_excitation("pump", E, 0, 30)) for mode in ("target", "held")}
+    both = _strict(episodes["target"]) & _strict(episodes["held"])
+    assert both.sum() >= 6, both
+    hold = {mode: np.abs(ep.theta[both, -50:]).mean() for mode, ep in episodes.items()}
+    assert hold["held"] < 0.6 * hold["target"], hold

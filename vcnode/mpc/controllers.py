@@ -38,6 +38,20 @@ At every control step, for each instance:
    went from 0.867 (w = 0.1) to 0.880 and the strict one from 0.833 to 0.877; hanging-down
    starts (seed 17) 0.840 to 0.880 and 0.833 to 0.867. 0.05 (both seeds) gave 0.872 / 0.858;
    on seed 7 alone 0.02 gave 0.883 / 0.870 and 0.07 0.903 / 0.877, against 0.893 / 0.897.
+   **Round-trip target** (``round_trip="held"``): the residual's zero is where the decoder
+   puts the target, by default its reading of upright at rest (θ 0.011 rad, θ̇ 0.006 rad/s
+   for the shipped model, :func:`vcnode.mpc.cost.decoded_target`). But near upright the
+   decoder's error changes with the state: it reads θ = -0.07 rad at rest as -0.03 rad and
+   +0.095 rad/s, so a pendulum held at -0.07 rad looked nearly on target and was held there
+   (light pendulums at -0.06 to -0.08 rad). For instances held near upright (the offset
+   correction's region) the zero is the round-trip error at the observed state itself
+   (:func:`vcnode.mpc.cost.round_trip_target`), so the lifted cost of ``encode(x_now)`` is
+   exactly the task cost of ``x_now``; 8 randomised instances were then held 0.006 rad from
+   upright instead of 0.064. On development instances (seeds 7 and 17, 300 each, and seed
+   27, 600; 1200 per start) CaDM went from 0.873 to 0.892 and strict from 0.869 to 0.893
+   from gym starts, 0.873 to 0.872 and 0.867 to 0.871 hanging down, the return better or
+   equal on every seed. The error at each planned stage's own decoded state
+   (tried for every instance) was worse: on 60 instances CaDM 0.78 against 0.83.
    ``cost_mode="fixed"`` uses one lifted quadratic of the task cost
    (:func:`vcnode.mpc.cost.lift_cost`). The terminal ``Qf`` is the identified system's
    LQR cost-to-go past the horizon (:func:`vcnode.mpc.cost.riccati_terminal`) over 16
@@ -73,7 +87,7 @@ from typing import Protocol
 import numpy as np
 
 from vcnode.mpc.cost import (LatentCost, decoded_target, factored_weights, gauss_newton_factors, latent_box, lift_cost,
-                             riccati_terminal)
+                             riccati_terminal, round_trip_target)
 from vcnode.mpc.qp import LatentQP, QPSettings, condense, condense_factored
 
 
@@ -137,6 +151,11 @@ class LatentMPCConfig:
     #: least-squares fit of ``z_{j+1} ≈ A z_j + B (u_j + d̂) + o``; ``B d̂`` is added to the
     #: offset) or "latent" (the mean latent residual itself, nz numbers)
     offset_model: str = "input"
+    #: zero of the Gauss–Newton residual: "target" (the autoencoder's round-trip error at the
+    #: target, :func:`vcnode.mpc.cost.decoded_target`) or "held" (for instances held near
+    #: upright, the offset correction's region, the error at the current state,
+    #: :func:`vcnode.mpc.cost.round_trip_target`). See the module docstring
+    round_trip: str = "held"
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -148,6 +167,8 @@ class LatentMPCConfig:
     def __post_init__(self) -> None:
         if self.cost_mode not in ("gauss_newton", "fixed"):
             raise ValueError(f"cost_mode must be 'gauss_newton' or 'fixed', got {self.cost_mode!r}")
+        if self.round_trip not in ("target", "held"):
+            raise ValueError(f"round_trip must be 'target' or 'held', got {self.round_trip!r}")
         if self.offset_model not in ("input", "latent"):
             raise ValueError(f"offset_model must be 'input' or 'latent', got {self.offset_model!r}")
         if self.sqp_iterations < 1 or self.horizon < 1 or self.history < 1:
@@ -292,6 +313,9 @@ class LatentMPCController:
                 status[i] = error
         else:
             zl, zh = self.z_bounds
+            target = np.broadcast_to(self.gn_target, (E, 2)).copy()
+            if cfg.round_trip == "held" and near.any():
+                target[near] = round_trip_target(self.model, obs[near])
             for lo in range(0, E, cfg.chunk):
                 sl = slice(lo, min(E, lo + cfg.chunk))
                 tc = time.perf_counter()
@@ -312,7 +336,7 @@ class LatentMPCController:
                     if cfg.cost_mode == "gauss_newton":
                         # re-linearise the task cost along the model's rollout of the warm plan
                         J, rho, z_t = gauss_newton_factors(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
-                                                           speed_weight=cfg.speed_weight, target=self.gn_target)
+                                                           speed_weight=cfg.speed_weight, target=target[sl])
                         Qf = riccati_terminal(Ac, Bc, factored_weights(J[:, -1], rho[:, -1]), self.cost.R,
                                               cfg.terminal_doublings)
                         cq = condense_factored(Ac, Bc, oc, zc, z_t, J, rho, self.cost.R, Qf, H,

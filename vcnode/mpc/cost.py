@@ -178,6 +178,19 @@ def decoded_target(model: LatentModel) -> np.ndarray:
     return np.array([np.arctan2(x[1], x[0]), x[2]])
 
 
+def round_trip_target(model: LatentModel, obs: np.ndarray) -> np.ndarray:
+    """Per-instance zeros ``(E, 2)`` of the Gauss–Newton residual: ``(θ, θ̇)`` of
+    ``decode(encode(obs))`` minus those of ``obs (E, 3)`` itself, the autoencoder's round-trip
+    error at the current state. Near upright it replaces :func:`decoded_target` (the error at
+    the target) when the two differ: with it the lifted cost of ``encode(obs)`` is exactly
+    the task cost of the observed state, so a state the decoder reads as nearer upright than
+    it is (the shipped model reads θ = -0.07 rad as -0.03) is no longer held there."""
+    obs = np.asarray(obs, dtype=np.float64)
+    x = np.asarray(model.decode(np.asarray(model.encode(obs), dtype=np.float32)), dtype=np.float64)
+    dth = np.arctan2(x[:, 1], x[:, 0]) - np.arctan2(obs[:, 1], obs[:, 0])
+    return np.stack([(dth + np.pi) % (2 * np.pi) - np.pi, x[:, 2] - obs[:, 2]], axis=1)
+
+
 def gauss_newton_factors(
     model: LatentModel,
     z_bar: np.ndarray,
@@ -190,7 +203,8 @@ def gauss_newton_factors(
 
     ``θ² + 0.1 θ̇² = ‖r(x)‖²`` with the residual ``r = (wrap(θ - θ*), √0.1 (θ̇ - θ̇*))``,
     ``θ = atan2(sin, cos)`` and ``θ̇`` of the decoded observation and ``(θ*, θ̇*)`` =
-    ``target`` (default :func:`decoded_target`; pass ``(0, 0)`` for the raw task cost).
+    ``target`` (default :func:`decoded_target`; pass ``(0, 0)`` for the raw task cost; ``(E, 2)``
+    gives each instance its own, ``(E, K, 2)`` each point, e.g. :func:`round_trip_target`).
     Around each ``z̄`` (``z_bar (E,K,nz)``):
     ``r(decode(z)) ≈ r̄ + J (z - z̄)`` with ``J = ∂r/∂x · ∂decode/∂z`` (2 × nz), so the stage
     cost is ``(z - z_t)ᵀ Q (z - z_t) + const`` with ``Q = JᵀJ + ρ I`` (``ρ`` the relative
@@ -208,8 +222,9 @@ def gauss_newton_factors(
     rho = np.maximum(c**2 + sn**2, 1e-6)
     sw = np.sqrt(speed_weight)
     t0 = decoded_target(model) if target is None else np.asarray(target, dtype=np.float64)
-    dth = np.arctan2(sn, c) - t0[0]
-    r = np.stack([(dth + np.pi) % (2 * np.pi) - np.pi, sw * (w - t0[1])], axis=1)  # (M, 2)
+    t0 = np.broadcast_to(t0[:, None] if t0.ndim == 2 else t0, (E, K, 2)).reshape(-1, 2)
+    dth = np.arctan2(sn, c) - t0[:, 0]
+    r = np.stack([(dth + np.pi) % (2 * np.pi) - np.pi, sw * (w - t0[:, 1])], axis=1)  # (M, 2)
     dr = np.zeros((len(x), 2, 3))
     dr[:, 0, 0], dr[:, 0, 1], dr[:, 1, 2] = -sn / rho, c / rho, sw
     J = dr @ Jd  # (M, 2, nz)
@@ -256,5 +271,5 @@ def latent_box(
 
 __all__ = [
     "LatentCost", "LatentModel", "R_TORQUE", "W_OBS", "X_TARGET",
-    "decoded_target", "factored_weights", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
+    "decoded_target", "factored_weights", "round_trip_target", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
 ]
