@@ -184,7 +184,8 @@ def round_trip_target(model: LatentModel, obs: np.ndarray) -> np.ndarray:
     error at the current state. Near upright it replaces :func:`decoded_target` (the error at
     the target) when the two differ: with it the lifted cost of ``encode(obs)`` is exactly
     the task cost of the observed state, so a state the decoder reads as nearer upright than
-    it is (the shipped model reads θ = -0.07 rad as -0.03) is no longer held there."""
+    it is (the shipped model reads θ = -0.07 rad as -0.03) is no longer held there. (At the
+    target itself this is :func:`decoded_target` up to the last bit: the angle is wrapped.)"""
     obs = np.asarray(obs, dtype=np.float64)
     x = np.asarray(model.decode(np.asarray(model.encode(obs), dtype=np.float32)), dtype=np.float64)
     dth = np.arctan2(x[:, 1], x[:, 0]) - np.arctan2(obs[:, 1], obs[:, 0])
@@ -271,5 +272,6 @@ def latent_box(
 
 __all__ = [
     "LatentCost", "LatentModel", "R_TORQUE", "W_OBS", "X_TARGET",
-    "decoded_target", "factored_weights", "round_trip_target", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost", "riccati_terminal",
+    "decoded_target", "factored_weights", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost",
+    "riccati_terminal", "round_trip_target",
 ]
