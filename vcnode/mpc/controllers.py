@@ -86,9 +86,9 @@ from typing import Protocol
 
 import numpy as np
 
-from vcnode.mpc.cost import (LatentCost, decoded_target, factored_weights, gauss_newton_factors, latent_box, lift_cost,
-                             riccati_terminal, round_trip_target)
-from vcnode.mpc.qp import LatentQP, QPSettings, condense, condense_factored
+from vcnode.mpc.cost import LatentCost, decoded_target, latent_box, lift_cost, round_trip_target
+from vcnode.mpc.qp import LatentQP, QPSettings
+from vcnode.mpc.sqp import SQP_STARTS, SQPPlanner, no_plan, rollout
 
 
 class IdentifyingModel(Protocol):
@@ -156,6 +156,11 @@ class LatentMPCConfig:
     #: upright, the offset correction's region, the error at the current state,
     #: :func:`vcnode.mpc.cost.round_trip_target`). See the module docstring
     round_trip: str = "held"
+    #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
+    #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
+    #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
+    #: plan of least planned cost (:meth:`vcnode.mpc.sqp.SQPPlanner.plan_cost`) is applied
+    sqp_starts: str = "shifted"
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -173,6 +178,10 @@ class LatentMPCConfig:
             raise ValueError(f"offset_model must be 'input' or 'latent', got {self.offset_model!r}")
         if self.sqp_iterations < 1 or self.horizon < 1 or self.history < 1:
             raise ValueError("horizon, history and sqp_iterations must be at least 1")
+        starts = self.sqp_starts.split(",")
+        if starts[0] != "shifted" or len(set(starts)) != len(starts) or not set(starts) <= set(SQP_STARTS):
+            raise ValueError(f"sqp_starts must be 'shifted' followed by distinct names from {', '.join(SQP_STARTS[1:])}, "
+                             f"comma-separated; got {self.sqp_starts!r}")
         if not self.speed_weight > 0:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
 
@@ -244,6 +253,7 @@ class LatentMPCController:
         self.nu = 1
         self.qp = LatentQP(self.nz, self.nu, cfg.horizon, cfg.u_low, cfg.u_high, settings=cfg.qp)
         self.z_bounds = latent_box(model) if cfg.state_bounds else (None, None)
+        self.planner = SQPPlanner(model, self.cost, self.qp, cfg, self.z_bounds)
         #: zero of the Gauss–Newton residual, see :func:`vcnode.mpc.cost.decoded_target`
         self.gn_target = decoded_target(model)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
@@ -309,10 +319,9 @@ class LatentMPCController:
         if error is not None:
             reused = np.zeros(E, dtype=bool)
             for i in range(E):
-                plans[i] = self.qp.safe_plan(_no_plan(self._previous(i), H, nu))
+                plans[i] = self.qp.safe_plan(no_plan(self._previous(i), H, nu))
                 status[i] = error
         else:
-            zl, zh = self.z_bounds
             target = np.broadcast_to(self.gn_target, (E, 2)).copy()
             if cfg.round_trip == "held" and near.any():
                 target[near] = round_trip_target(self.model, obs[near])
@@ -330,41 +339,15 @@ class LatentMPCController:
                 oc = np.where(finite[:, None], o[sl], 0.0)
                 zc = np.where(finite[:, None], z0[sl], 0.0)
                 prev = [self._previous(i) for i in range(sl.start, sl.stop)]
-                warm = np.stack([self.qp.safe_plan(_no_plan(p_, H, nu)) for p_ in prev])
-                iterations = cfg.sqp_iterations if cfg.cost_mode == "gauss_newton" else 1
-                for it in range(iterations):
-                    if cfg.cost_mode == "gauss_newton":
-                        # re-linearise the task cost along the model's rollout of the warm plan
-                        J, rho, z_t = gauss_newton_factors(self.model, _rollout(Ac, Bc, oc, zc, warm), cfg.ridge,
-                                                           speed_weight=cfg.speed_weight, target=target[sl])
-                        Qf = riccati_terminal(Ac, Bc, factored_weights(J[:, -1], rho[:, -1]), self.cost.R,
-                                              cfg.terminal_doublings)
-                        cq = condense_factored(Ac, Bc, oc, zc, z_t, J, rho, self.cost.R, Qf, H,
-                                               with_gamma=cfg.state_bounds)
-                    else:
-                        Qf = riccati_terminal(Ac, Bc, self.cost.Q, self.cost.R, cfg.terminal_doublings)
-                        cq = condense(Ac, Bc, oc, zc, self.cost.z_ref, self.cost.Q, self.cost.R, Qf, H,
-                                      with_gamma=cfg.state_bounds)
-                    share = (time.perf_counter() - tc) / (sl.stop - sl.start)
-                    tc = time.perf_counter()
-                    for j, i in enumerate(range(sl.start, sl.stop)):
-                        if not finite[j]:
-                            plans[i] = self.qp.safe_plan(_no_plan(prev[j], H, nu))
-                            status[i] = "invalid_input: non-finite identified model or latent state"
-                            qp_s[i] += share
-                            continue
-                        sol = self.qp.solve_condensed(
-                            cq.P[j], cq.q[j], None if cq.gamma is None else cq.gamma[j], cq.free[j], zl, zh,
-                            warm_plan=warm[j], previous_plan=_no_plan(prev[j], H, nu),
-                        )
-                        plans[i], solved[i], status[i] = sol.u, sol.solved, sol.status
-                        qp_s[i] += share + sol.solve_time_s
-                        osqp_s[i] += sol.solve_time_s
-                        n_solves[i] += 1
-                    warm = plans[sl].copy()
-                    tc = time.perf_counter()
+                shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
+                qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
+                best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite)
+                plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
+                qp_s[sl] += best.qp_s
+                osqp_s[sl] += best.osqp_s
+                n_solves[sl] += best.n_solves
             # predicted latents of the plans under each instance's model (batched rollout)
-            z_pred = _rollout(A, B, o, z0, plans)
+            z_pred = rollout(A, B, o, z0, plans)
         # failed instances hold their safe plan (the previous one shifted), so repeated
         # failures keep shifting it
         self.plans = plans
@@ -446,23 +429,6 @@ class LatentMPCController:
             "plan": info.plan[0],
             "reused_model": bool(info.reused_model[0]),
         }
-
-
-def _rollout(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """Latents z_1..z_H (E,H,nz) of ``z' = A z + B u + o`` from ``z0 (E,nz)`` under ``U (E,H,nu)``."""
-    E, H, _ = U.shape
-    out = np.empty((E, H, z0.shape[1]))
-    z = z0
-    for k in range(H):
-        z = (A @ z[:, :, None])[:, :, 0] + (B @ U[:, k, :, None])[:, :, 0] + o
-        out[:, k] = z
-    return out
-
-
-def _no_plan(prev: np.ndarray | None, H: int, nu: int) -> np.ndarray:
-    """``previous_plan`` argument for :meth:`LatentQP.solve_condensed`: the instance's own
-    previous plan, or zeros (so the shared workspace's ``last_plan`` is never used)."""
-    return np.zeros((H, nu)) if prev is None else prev
 
 
 __all__ = ["LatentMPCConfig", "LatentMPCController", "StepInfo", "context_excitation", "mpc_config"]

@@ -1,0 +1,77 @@
+"""Multi-start SQP in the learned latent MPC (``LatentMPCConfig.sqp_starts``): the planned
+cost it compares plans by is the task cost along the model's decoded rollout, and the plan it
+applies never costs more than the single (shifted-plan) start's."""
+
+import numpy as np
+import pytest
+import torch
+
+from vcnode.mpc.closed_loop import run_batch
+from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController, mpc_config
+from vcnode.mpc.excitation import make_excitation
+from vcnode.systems.pendulum import Pendulum
+
+from test_controllers import shipped_predictor
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def windows():
+    """Model, identified systems and states of 8 randomised pendulums 10 steps after their
+    30 pumping steps: ``(model, A, B, o, z0, obs_history, u_history, obs)``."""
+    model = shipped_predictor()
+    system = Pendulum()
+    rng = np.random.default_rng(11)
+    E = 8
+    params = np.column_stack([rng.uniform(7, 13, E), rng.uniform(0.7, 1.3, E), rng.uniform(0.7, 1.3, E)])
+    ep = run_batch(system, params, system.initial_state(rng, E, "gym"), LatentMPCController(model), steps=40,
+                   excitation=make_excitation("pump", E, 0, 30), history=30)
+    xh, uh, obs = ep.obs[:, 10:40], ep.u[:, 10:40], ep.obs[:, 40]
+    ident = model.identify(xh, uh)
+    A, B, o = (np.asarray(m, dtype=np.float64) for m in (ident.A_d, ident.B_d, ident.o_d))
+    return model, A, B, o, np.asarray(model.encode(obs), dtype=np.float64), xh, uh, obs
+
+
+def test_plan_cost_is_the_task_cost_along_the_decoded_rollout(windows):
+    model, A, B, o, z0, *_ = windows
+    # no ridge and no terminal extension: the planned cost is exactly the decoded stage costs
+    ctrl = LatentMPCController(model, LatentMPCConfig(ridge=0.0, terminal_doublings=0))
+    U = np.random.default_rng(0).uniform(-2, 2, (len(A), 24, 1))
+    target = np.zeros((len(A), 2))
+    z, decoded = z0, []
+    for k in range(24):
+        z = np.einsum("eij,ej->ei", A, z) + np.einsum("eij,ej->ei", B, U[:, k]) + o
+        decoded.append(model.decode(z.astype(np.float32)).astype(np.float64))
+    x = np.stack(decoded, axis=1)  # (E, 24, 3)
+    task = (np.arctan2(x[..., 1], x[..., 0]) ** 2 + 0.035 * x[..., 2] ** 2).sum(axis=1) + 0.001 * (U[..., 0] ** 2).sum(axis=1)
+    np.testing.assert_allclose(ctrl.planner.plan_cost(A, B, o, z0, U, target), task, rtol=1e-4)
+
+
+def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
+    model, A, B, o, z0, xh, uh, obs = windows
+    # away from the held region (no offset correction, the target's own round trip) both
+    # controllers plan on exactly the identified (A, B, o) computed above
+    fixed = dict(offset_steps=0, round_trip="target")
+    single = LatentMPCController(model, LatentMPCConfig(**fixed))
+    multi = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed))
+    u_single, info_single = single.act_batch(xh, uh, obs)
+    u_multi, info_multi = multi.act_batch(xh, uh, obs)
+    assert info_single.solved.all() and info_multi.solved.all()
+    target = np.broadcast_to(single.gn_target, (len(A), 2))
+    cost_single = single.planner.plan_cost(A, B, o, z0, info_single.plan, target)
+    cost_multi = single.planner.plan_cost(A, B, o, z0, info_multi.plan, target)
+    assert np.all(cost_multi <= cost_single + 1e-9 * np.abs(cost_single))
+    assert np.any(cost_multi < 0.99 * cost_single)  # another start won somewhere
+    np.testing.assert_array_equal(u_multi, info_multi.plan[:, 0])
+    assert np.all(np.abs(u_multi) <= 2.0)
+
+
+@pytest.mark.parametrize("starts", ["high", "shifted,high,high", "shifted,left", ""])
+def test_sqp_starts_is_a_checked_setting(starts):
+    with pytest.raises(ValueError, match="sqp_starts"):
+        mpc_config({"sqp_starts": starts})
+
+
+def test_sqp_starts_accepts_named_constant_plans():
+    assert mpc_config({"sqp_starts": "shifted,zero,low"}).sqp_starts == "shifted,zero,low"

@@ -1,0 +1,173 @@
+"""The learned latent MPC's planning for a chunk of instances: sequential quadratic
+programming from one or several starting plans, and the planned cost that picks among them.
+
+One SQP (:meth:`SQPPlanner.sqp`): ``sqp_iterations`` rounds of lifting the task cost along
+the model's rollout of the current plan (Gauss–Newton, :func:`vcnode.mpc.cost.gauss_newton_factors`,
+with the Riccati terminal :func:`vcnode.mpc.cost.riccati_terminal`), condensing
+(:func:`vcnode.mpc.qp.condense_factored`) and solving the QP with OSQP; each round after the
+first re-linearises along the previous round's plan.
+
+**Multi-start** (``sqp_starts``, :meth:`SQPPlanner.plan`). The latent dynamics are linear and
+each QP convex, but the decoded cost is not, so the SQP's answer depends on the plan it
+starts from, the previous plan shifted by one step. With ``sqp_starts="shifted,high,low"``
+the SQP also runs from the constant torques ``u_high`` and ``u_low`` (push either way
+throughout), and the plan of least planned cost (:meth:`SQPPlanner.plan_cost`: what the QP
+minimises, at the plan's own linearisation) is applied; ties keep the earlier start, so the
+shifted plan wins unless another is strictly cheaper. Planning costs as many times as there
+are starts; one OSQP solve does not change.
+
+Shapes: a chunk of ``e`` instances, horizon ``H``, latent size ``nz``, ``nu`` controls;
+``A (e,nz,nz)``, ``B (e,nz,nu)``, ``o (e,nz)``, ``z0 (e,nz)``, plans ``(e,H,nu)`` in N·m, the
+Gauss–Newton residual's zero ``target (e,2)`` as ``(θ*, θ̇*)``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from vcnode.mpc.cost import LatentCost, factored_weights, gauss_newton_factors, riccati_terminal
+from vcnode.mpc.qp import LatentQP, condense, condense_factored
+
+if TYPE_CHECKING:
+    from vcnode.mpc.controllers import LatentMPCConfig
+
+#: names of the plans an SQP can start from (see ``LatentMPCConfig.sqp_starts``)
+SQP_STARTS = ("shifted", "high", "low", "zero")
+
+
+@dataclass
+class ChunkPlan:
+    """The planning result for a chunk: plans ``u (e,H,nu)``, ``solved (e,)``, solver
+    ``status``, planning seconds ``qp_s (e,)`` (each instance's share of the batched work
+    plus its own solves), summed OSQP seconds ``osqp_s (e,)`` and solve counts ``n_solves (e,)``."""
+
+    u: np.ndarray
+    solved: np.ndarray
+    status: list[str]
+    qp_s: np.ndarray
+    osqp_s: np.ndarray
+    n_solves: np.ndarray
+
+
+def rollout(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """Latents z_1..z_H ``(e,H,nz)`` of ``z' = A z + B u + o`` from ``z0`` under ``U (e,H,nu)``."""
+    E, H, _ = U.shape
+    out = np.empty((E, H, z0.shape[1]))
+    z = z0
+    for k in range(H):
+        z = (A @ z[:, :, None])[:, :, 0] + (B @ U[:, k, :, None])[:, :, 0] + o
+        out[:, k] = z
+    return out
+
+
+def no_plan(prev: np.ndarray | None, H: int, nu: int) -> np.ndarray:
+    """``previous_plan`` argument for :meth:`LatentQP.solve_condensed`: the instance's own
+    previous plan, or zeros (so the shared workspace's ``last_plan`` is never used)."""
+    return np.zeros((H, nu)) if prev is None else prev
+
+
+class SQPPlanner:
+    """Plans a chunk of instances for :class:`vcnode.mpc.controllers.LatentMPCController`
+    (which owns the model, the lifted cost, the QP workspace and the settings it passes in)."""
+
+    def __init__(self, model, cost: LatentCost, qp: LatentQP, config: LatentMPCConfig,
+                 z_bounds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)) -> None:
+        self.model, self.cost, self.qp, self.config, self.z_bounds = model, cost, qp, config, z_bounds
+
+    def start_plans(self, shifted: np.ndarray) -> list[np.ndarray]:
+        """The plans ``(e,H,nu)`` the SQPs start from, in ``sqp_starts`` order (``shifted``: the
+        previous plans shifted by one step)."""
+        cfg = self.config
+        constant = {"high": cfg.u_high, "low": cfg.u_low, "zero": 0.0}
+        return [shifted if name == "shifted" else np.full_like(shifted, constant[name])
+                for name in cfg.sqp_starts.split(",")]
+
+    def plan(self, A, B, o, z0, target, shifted, prev, finite) -> ChunkPlan:
+        """One SQP per start; the cheapest solved plan per instance (see the module
+        docstring). ``prev``: each instance's previous plan or None; ``finite (e,)``: instances
+        whose model and state are finite (the others, zeroed, get the safe plan). The times
+        and solve counts are summed over all starts."""
+        starts = self.start_plans(shifted)
+        best = best_cost = None
+        for warm in starts:
+            cand = self.sqp(A, B, o, z0, target, warm, prev, finite)
+            if len(starts) == 1:
+                return cand
+            tc = time.perf_counter()
+            cost = np.where(cand.solved, self.plan_cost(A, B, o, z0, cand.u, target), np.inf)
+            cand.qp_s += (time.perf_counter() - tc) / len(A)
+            if best is None:
+                best, best_cost = cand, cost
+                continue
+            better = cost < best_cost  # NaN and ties keep the earlier start
+            best.u[better], best.solved[better] = cand.u[better], cand.solved[better]
+            best.status = [c if b else k for b, c, k in zip(better, cand.status, best.status)]
+            best_cost = np.where(better, cost, best_cost)
+            best.qp_s += cand.qp_s
+            best.osqp_s += cand.osqp_s
+            best.n_solves += cand.n_solves
+        return best
+
+    def sqp(self, A, B, o, z0, target, warm, prev, finite) -> ChunkPlan:
+        """``sqp_iterations`` rounds of lift, condense and solve from the plans ``warm``."""
+        cfg, H = self.config, self.config.horizon
+        e, nu = len(A), warm.shape[-1]
+        out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=["not_run"] * e,
+                        qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e))
+        zl, zh = self.z_bounds
+        R = self.cost.R
+        iterations = cfg.sqp_iterations if cfg.cost_mode == "gauss_newton" else 1
+        for _ in range(iterations):
+            tc = time.perf_counter()
+            if cfg.cost_mode == "gauss_newton":
+                J, rho, z_t = gauss_newton_factors(self.model, rollout(A, B, o, z0, warm), cfg.ridge,
+                                                   speed_weight=cfg.speed_weight, target=target)
+                Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), R, cfg.terminal_doublings)
+                cq = condense_factored(A, B, o, z0, z_t, J, rho, R, Qf, H, with_gamma=cfg.state_bounds)
+            else:
+                Qf = riccati_terminal(A, B, self.cost.Q, R, cfg.terminal_doublings)
+                cq = condense(A, B, o, z0, self.cost.z_ref, self.cost.Q, R, Qf, H, with_gamma=cfg.state_bounds)
+            out.qp_s += (time.perf_counter() - tc) / e
+            for j in range(e):
+                if not finite[j]:
+                    out.u[j] = self.qp.safe_plan(no_plan(prev[j], H, nu))
+                    out.status[j] = "invalid_input: non-finite identified model or latent state"
+                    continue
+                sol = self.qp.solve_condensed(
+                    cq.P[j], cq.q[j], None if cq.gamma is None else cq.gamma[j], cq.free[j], zl, zh,
+                    warm_plan=warm[j], previous_plan=no_plan(prev[j], H, nu),
+                )
+                out.u[j], out.solved[j], out.status[j] = sol.u, sol.solved, sol.status
+                out.qp_s[j] += sol.solve_time_s
+                out.osqp_s[j] += sol.solve_time_s
+                out.n_solves[j] += 1
+            warm = out.u.copy()
+        return out
+
+    def plan_cost(self, A, B, o, z0, U, target) -> np.ndarray:
+        """The planned objective ``(e,)`` of plans ``U`` linearised along their own rollout —
+        what the QP minimises, evaluated at its solution: the decoded stage residuals
+        ``wrap(θ - θ*)² + w (θ̇ - θ̇*)²`` of z_1..z_{H-1} (plus the ridge), the Riccati
+        cost-to-go at z_H and ``0.001 Σ u²``. In ``cost_mode="fixed"`` the fixed quadratic."""
+        cfg = self.config
+        Z = rollout(A, B, o, z0, U)
+        R = self.cost.R
+        torque = np.einsum("ekn,nm,ekm->e", U, R, U)
+        if cfg.cost_mode != "gauss_newton":
+            Qf = riccati_terminal(A, B, self.cost.Q, R, cfg.terminal_doublings)
+            d = Z - self.cost.z_ref
+            return (np.einsum("eki,ij,ekj->e", d[:, :-1], self.cost.Q, d[:, :-1])
+                    + np.einsum("ei,eij,ej->e", d[:, -1], Qf, d[:, -1]) + torque)
+        J, rho, z_t = gauss_newton_factors(self.model, Z, cfg.ridge, speed_weight=cfg.speed_weight, target=target)
+        d = Z - z_t
+        r = np.einsum("ekpn,ekn->ekp", J, d)  # the linearised residual at its own point: r̄
+        stage = (r[:, :-1] ** 2).sum(axis=(1, 2)) + (rho[:, :-1] * (d[:, :-1] ** 2).sum(axis=-1)).sum(axis=1)
+        Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), R, cfg.terminal_doublings)
+        return stage + np.einsum("ei,eij,ej->e", d[:, -1], Qf, d[:, -1]) + torque
+
+
+__all__ = ["SQP_STARTS", "ChunkPlan", "SQPPlanner", "no_plan", "rollout"]
