@@ -67,6 +67,21 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
     assert np.all(np.abs(u_multi) <= 2.0)
 
 
+def test_further_starts_only_where_allowed_by_the_angle(windows):
+    model, A, B, o, z0, xh, uh, obs = windows
+    fixed = dict(offset_steps=0, round_trip="target")
+    _, single = LatentMPCController(model, LatentMPCConfig(**fixed)).act_batch(xh, uh, obs)
+    _, everywhere = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed)).act_batch(xh, uh, obs)
+    cut = float(np.median(obs[:, 0]))
+    _, below = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_max_cos=cut,
+                                                          **fixed)).act_batch(xh, uh, obs)
+    allowed = obs[:, 0] <= cut
+    np.testing.assert_array_equal(below.plan[~allowed], single.plan[~allowed])
+    # the same choice among the same starts (OSQP's warm start differs with the solve order)
+    np.testing.assert_allclose(below.plan[allowed], everywhere.plan[allowed], atol=1e-3)
+    assert np.any(np.abs(everywhere.plan[~allowed] - single.plan[~allowed]) > 0.1)  # the cut mattered
+
+
 @pytest.mark.parametrize("starts", ["high", "shifted,high,high", "shifted,left", ""])
 def test_sqp_starts_is_a_checked_setting(starts):
     with pytest.raises(ValueError, match="sqp_starts"):

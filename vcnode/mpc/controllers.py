@@ -68,7 +68,10 @@ At every control step, for each instance:
    0.897 and 0.885 to 0.898 hanging down, for about 1.5x the planning time; 4 iterations
    were no better (0.892 / 0.872), nor a terminal of 8 or 32 steps;
 3. **solve**: the condensed QP (:mod:`vcnode.mpc.qp`) with torque bounds ±2 N·m,
-   warm-started from the instance's previous plan shifted by one step;
+   warm-started from the instance's previous plan shifted by one step. Steps 2 and 3 are
+   :class:`vcnode.mpc.sqp.SQPPlanner`; with ``sqp_starts="shifted,high,low"`` (multi-start)
+   they also run from the constant torques ±2 (``sqp_starts_max_cos=0``: only below horizontal)
+   and the plan of least planned cost is applied (measured in the README; not the default);
 4. apply the first control. A failed step (identification error, non-finite model, solver
    status other than solved) applies the QP's safe action (previous plan shifted, else 0)
    and is reported in ``info``; it never raises.
@@ -161,6 +164,9 @@ class LatentMPCConfig:
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
     #: plan of least planned cost (:meth:`vcnode.mpc.sqp.SQPPlanner.plan_cost`) is applied
     sqp_starts: str = "shifted"
+    #: ... the further starts only for instances whose current cos θ is at most this
+    #: (0: below horizontal, where the swing is decided; 1: always)
+    sqp_starts_max_cos: float = 1.0
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -341,7 +347,8 @@ class LatentMPCController:
                 prev = [self._previous(i) for i in range(sl.start, sl.stop)]
                 shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
                 qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
-                best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite)
+                best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite,
+                                         explore=obs[sl, 0] <= cfg.sqp_starts_max_cos)
                 plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s

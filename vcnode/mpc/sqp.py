@@ -7,7 +7,7 @@ with the Riccati terminal :func:`vcnode.mpc.cost.riccati_terminal`), condensing
 (:func:`vcnode.mpc.qp.condense_factored`) and solving the QP with OSQP; each round after the
 first re-linearises along the previous round's plan.
 
-**Multi-start** (``sqp_starts``, :meth:`SQPPlanner.plan`). The latent dynamics are linear and
+**Multi-start** (``sqp_starts``, ``sqp_starts_max_cos``, :meth:`SQPPlanner.plan`). The latent dynamics are linear and
 each QP convex, but the decoded cost is not, so the SQP's answer depends on the plan it
 starts from, the previous plan shifted by one step. With ``sqp_starts="shifted,high,low"``
 the SQP also runs from the constant torques ``u_high`` and ``u_low`` (push either way
@@ -78,38 +78,37 @@ class SQPPlanner:
                  z_bounds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)) -> None:
         self.model, self.cost, self.qp, self.config, self.z_bounds = model, cost, qp, config, z_bounds
 
-    def start_plans(self, shifted: np.ndarray) -> list[np.ndarray]:
-        """The plans ``(e,H,nu)`` the SQPs start from, in ``sqp_starts`` order (``shifted``: the
-        previous plans shifted by one step)."""
+    def plan(self, A, B, o, z0, target, shifted, prev, finite, explore=None) -> ChunkPlan:
+        """The SQP from ``shifted`` (the previous plans shifted by one step) and, for the
+        instances ``explore (e,)`` (default all), one from each further start of
+        ``sqp_starts``; per instance the cheapest solved plan (see the module docstring).
+        ``prev``: each instance's previous plan or None; ``finite (e,)``: instances whose
+        model and state are finite (the others, zeroed, get the safe plan). The times and
+        solve counts are summed over all starts."""
         cfg = self.config
+        names = cfg.sqp_starts.split(",")
+        best = self.sqp(A, B, o, z0, target, shifted, prev, finite)
+        idx = np.arange(len(A)) if explore is None else np.flatnonzero(explore)
+        if len(names) == 1 or idx.size == 0:
+            return best
         constant = {"high": cfg.u_high, "low": cfg.u_low, "zero": 0.0}
-        return [shifted if name == "shifted" else np.full_like(shifted, constant[name])
-                for name in cfg.sqp_starts.split(",")]
-
-    def plan(self, A, B, o, z0, target, shifted, prev, finite) -> ChunkPlan:
-        """One SQP per start; the cheapest solved plan per instance (see the module
-        docstring). ``prev``: each instance's previous plan or None; ``finite (e,)``: instances
-        whose model and state are finite (the others, zeroed, get the safe plan). The times
-        and solve counts are summed over all starts."""
-        starts = self.start_plans(shifted)
-        best = best_cost = None
-        for warm in starts:
-            cand = self.sqp(A, B, o, z0, target, warm, prev, finite)
-            if len(starts) == 1:
-                return cand
+        sub = (A[idx], B[idx], o[idx], z0[idx], target[idx])
+        tc = time.perf_counter()
+        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4]), np.inf)
+        best.qp_s[idx] += (time.perf_counter() - tc) / idx.size
+        for name in names[1:]:
+            cand = self.sqp(*sub, np.full_like(shifted[idx], constant[name]), [prev[i] for i in idx], finite[idx])
             tc = time.perf_counter()
-            cost = np.where(cand.solved, self.plan_cost(A, B, o, z0, cand.u, target), np.inf)
-            cand.qp_s += (time.perf_counter() - tc) / len(A)
-            if best is None:
-                best, best_cost = cand, cost
-                continue
+            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4]), np.inf)
             better = cost < best_cost  # NaN and ties keep the earlier start
-            best.u[better], best.solved[better] = cand.u[better], cand.solved[better]
-            best.status = [c if b else k for b, c, k in zip(better, cand.status, best.status)]
+            rows = idx[better]
+            best.u[rows], best.solved[rows] = cand.u[better], cand.solved[better]
+            for j, i in zip(np.flatnonzero(better), rows):
+                best.status[i] = cand.status[j]
             best_cost = np.where(better, cost, best_cost)
-            best.qp_s += cand.qp_s
-            best.osqp_s += cand.osqp_s
-            best.n_solves += cand.n_solves
+            best.qp_s[idx] += cand.qp_s + (time.perf_counter() - tc) / idx.size
+            best.osqp_s[idx] += cand.osqp_s
+            best.n_solves[idx] += cand.n_solves
         return best
 
     def sqp(self, A, B, o, z0, target, warm, prev, finite) -> ChunkPlan:
