@@ -112,3 +112,28 @@ def test_cli_writes_a_loadable_file_and_fails_cleanly(tmp_path):
         r = subprocess.run([*cmd[:-1], str(tmp_path / "e.npz"), "--mpc", bad], capture_output=True, text=True, cwd=REPO)
         assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "e.npz").exists()
+
+
+def test_ilqr_policy_gives_expert_swing_ups_without_a_model():
+    # the true-dynamics reference drives the episodes: no checkpoint is read, the file replays on
+    # the true system like any other, records the iLQR settings, and its noise-free episodes swing
+    # a nominal-range pendulum up (which random torques never do)
+    cfg = CollectConfig(policy="ilqr", episodes=4, steps=160, seed=3, chunk=4, workers=1, start="down",
+                        noise_low=0.0, noise_high=0.0)
+    ds = collect_dataset(cfg, progress=False)
+    system = get_system("mujoco-pendulum")
+    state = ds.state[:, 0]
+    for t in range(159):
+        state = system.step(state, ds.u[:, t], ds.params)
+    np.testing.assert_allclose(state, ds.state[:, -1], atol=1e-9)
+    assert ds.config["controller"]["kind"] == "ilqr" and ds.config["controller"]["horizon"] == 24
+    assert ds.config["model_weights_sha256"] is None
+    assert "--policy ilqr" in ds.config["command"] and "--model" not in ds.config["command"]
+    light = ds.params.prod(axis=1) / 2 < 6.0  # the README's light pendulums
+    assert light.any()
+    cos_end = ds.x[:, -20:, 0]
+    assert np.all(cos_end[light] > 0.95), cos_end[light].min(axis=1)
+    for kw, needle in ((dict(policy="ilqr", mpc={"sqp_iterations": 1}), "iLQR"),
+                       (dict(policy="mpc", model=""), "needs a model"), (dict(policy="oracle"), "unknown policy")):
+        with pytest.raises(DatasetError, match=needle):
+            collect_dataset(CollectConfig(**{**dict(episodes=2, steps=40, workers=1), **kw}), progress=False)

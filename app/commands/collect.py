@@ -1,4 +1,5 @@
-"""``vcnode-app collect --model DIR --out FILE.npz``: on-policy data from the learned MPC.
+"""``vcnode-app collect --model DIR --out FILE.npz``: on-policy data from the learned MPC
+(``--policy ilqr``: expert data from the true-dynamics iLQR reference, no model).
 
 Example: ``vcnode-app collect --model assets/models/mujoco-pendulum-vcnodeti --episodes 4000
 --steps 300 --seed 30 --start mixed --noise 0,1 --out data/mujoco-pendulum-mpc.npz``, then
@@ -20,7 +21,10 @@ def register(cli: typer.Typer) -> None:
 
     @cli.command("collect")
     def collect(
-        model: str = typer.Option(..., "--model", help="Checkpoint directory of the controlling model."),
+        model: str = typer.Option("", "--model", help="Checkpoint directory of the controlling model (--policy mpc)."),
+        policy: str = typer.Option(
+            "mpc", help="Who controls: mpc (the learned latent MPC of --model) or ilqr (the true-dynamics "
+                        "reference, expert data; no model)."),
         out: str = typer.Option(..., "--out", "-o", help="Output .npz file."),
         system: str = typer.Option("mujoco-pendulum", help="Simulated system (dataset label): mujoco-pendulum or pendulum."),
         episodes: int = typer.Option(2000, help="Episodes, one randomised instance each."),
@@ -34,7 +38,7 @@ def register(cli: typer.Typer) -> None:
         workers: int = typer.Option(2, help="Worker processes."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     ) -> None:
-        """Run the learned latent MPC with exploration noise on randomised instances and save the episodes."""
+        """Run the learned latent MPC (or the iLQR reference) with exploration noise on randomised instances and save the episodes."""
         from vcnode.data.generate import DatasetError, check_writable, save_dataset
         from vcnode.mpc.collect import CollectConfig, collect_dataset
 
@@ -52,7 +56,7 @@ def register(cli: typer.Typer) -> None:
             fail(str(exc))
         try:
             path = check_writable(out)
-            cfg = CollectConfig(model=model, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
+            cfg = CollectConfig(model=model, policy=policy, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
                                 noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque, mpc=settings,
                                 workers=workers)
             ds = collect_dataset(cfg, out=out, progress=progress)

@@ -1,12 +1,20 @@
-"""On-policy data: run the learned latent MPC in closed loop, with exploration noise, and
-save the episodes as a training :class:`~vcnode.data.generate.Dataset`.
+"""On-policy and expert data: run the learned latent MPC (or the true-dynamics iLQR
+reference) in closed loop, with exploration noise, and save the episodes as a training
+:class:`~vcnode.data.generate.Dataset`.
 
 Random and Perlin torques (``vcnode-app generate``) rarely visit what the controller does:
 pumping energy in a swing-up, balancing near upright, holding the torque saturated against
 gravity. A model trained only on them is least accurate exactly where MPC relies on it. The
 standard model-based-RL remedy (data aggregation, as in DAgger, PETS or MBPO) is to add
-episodes driven by the current controller and fine-tune on the union. Only the learned
-model and the true simulator take part; no reference controller is used.
+episodes driven by the current controller and fine-tune on the union. With the default
+``policy="mpc"`` only the learned model and the true simulator take part.
+
+``policy="ilqr"`` drives the episodes with the true-dynamics iLQR reference
+(:mod:`vcnode.mpc.reference_ilqr`, the episode's own g, m, l, horizon 24) instead: expert
+swing-ups and catches, the trajectories a good controller needs the model to predict (in
+DAgger's terms, the expert's state distribution rather than the learner's). It is a way of
+*generating training data*, like the random and Perlin torques: at control time the learned
+MPC still uses only the learned model. No ``model`` is needed.
 
 Per episode (``steps`` observations, as the generated files):
 
@@ -43,14 +51,19 @@ import numpy as np
 from vcnode.data.generate import Dataset, DatasetError
 
 STARTS = ("gym", "down", "mixed")
+POLICIES = ("mpc", "ilqr")
 
 
 @dataclass(frozen=True)
 class CollectConfig:
     """Everything that determines a collected dataset (besides the model's weights)."""
 
-    #: checkpoint directory of the learned model that controls
-    model: str
+    #: checkpoint directory of the learned model that controls (``policy="mpc"``)
+    model: str = ""
+    #: who controls: "mpc" (the learned latent MPC of ``model``) or "ilqr" (the
+    #: true-dynamics reference with each episode's parameters; ``mpc`` settings do not apply);
+    #: the file's ``config["controller"]`` records the full settings of either
+    policy: str = "mpc"
     #: simulated system and the dataset's label: ``mujoco-pendulum`` or ``pendulum``
     system: str = "mujoco-pendulum"
     episodes: int = 2000
@@ -86,6 +99,12 @@ class CollectConfig:
             raise DatasetError(f"unknown start {self.start!r}; choose one of {', '.join(STARTS)}")
         if not 0.0 <= self.noise_low <= self.noise_high:
             raise DatasetError(f"need 0 <= noise_low <= noise_high, got {self.noise_low}, {self.noise_high}")
+        if self.policy not in POLICIES:
+            raise DatasetError(f"unknown policy {self.policy!r}; choose one of {', '.join(POLICIES)}")
+        if self.policy == "mpc" and not self.model:
+            raise DatasetError("the learned MPC needs a model (--model DIR)")
+        if self.policy == "ilqr" and self.mpc:
+            raise DatasetError("--mpc settings apply to the learned MPC, not to the iLQR reference")
         self.controller_config()  # unknown or badly typed MPC settings
         if not 0.0 <= self.min_gravity_torque <= 10.0:
             raise DatasetError(f"min_gravity_torque must be in [0, 10] N·m (the heaviest instances reach "
@@ -96,7 +115,9 @@ class CollectConfig:
 
     def command(self, out: str) -> str:
         """The ``vcnode-app collect`` command that reproduces this file."""
-        parts = ["vcnode-app", "collect", "--model", self.model, "--system", self.system,
+        parts = ["vcnode-app", "collect"]
+        parts += ["--model", self.model] if self.policy == "mpc" else ["--policy", self.policy]
+        parts += ["--system", self.system,
                  "--episodes", str(self.episodes), "--steps", str(self.steps), "--seed", str(self.seed),
                  "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}"]
         if self.min_gravity_torque > 0:
@@ -192,8 +213,13 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     control_steps = cfg.steps - 1
     gain = rng.uniform(cfg.noise_low, cfg.noise_high, size=(n, 1))
     noise = (gain * perlin_noise(rng, n, control_steps))[:, :, None]  # (n, T, 1) N·m
-    mpc = LatentMPCController(_predictor(cfg.model), cfg.controller_config())
-    ep = run_batch(system, params, state0, NoisyController(mpc, noise, cfg.excitation_steps),
+    if cfg.policy == "ilqr":
+        from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
+
+        base = ILQRController(params, ILQRConfig(horizon=cfg.horizon))
+    else:
+        base = LatentMPCController(_predictor(cfg.model), cfg.controller_config())
+    ep = run_batch(system, params, state0, NoisyController(base, noise, cfg.excitation_steps),
                    steps=control_steps, excitation=excitation, history=cfg.excitation_steps)
     u = np.concatenate([ep.u, np.zeros((n, 1, ep.u.shape[-1]))], axis=1)  # last action never applied
     return dict(state=ep.state, x=ep.obs, u=u, params=params)
@@ -205,17 +231,21 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
     from tqdm import tqdm
 
     from vcnode.models.checkpoint import CheckpointError, load_checkpoint
+    from vcnode.mpc.reference_ilqr import ILQRConfig
     from vcnode.systems import get_system
 
     cfg.validate()
-    try:
-        loaded = load_checkpoint(cfg.model)
-    except CheckpointError as exc:
-        raise DatasetError(str(exc)) from None
     system = get_system(cfg.system)
-    if loaded.model.config.obs_dim != system.obs_dim or loaded.model.config.action_dim != system.action_dim:
-        raise DatasetError(f"{cfg.model} is not a pendulum model (obs {loaded.model.config.obs_dim}, "
-                           f"actions {loaded.model.config.action_dim})")
+    weights_sha256 = None
+    if cfg.policy == "mpc":
+        try:
+            loaded = load_checkpoint(cfg.model)
+        except CheckpointError as exc:
+            raise DatasetError(str(exc)) from None
+        if loaded.model.config.obs_dim != system.obs_dim or loaded.model.config.action_dim != system.action_dim:
+            raise DatasetError(f"{cfg.model} is not a pendulum model (obs {loaded.model.config.obs_dim}, "
+                               f"actions {loaded.model.config.action_dim})")
+        weights_sha256 = loaded.config.get("weights_sha256")
     sizes = [min(cfg.chunk, cfg.episodes - lo) for lo in range(0, cfg.episodes, cfg.chunk)]
     seeds = np.random.SeedSequence(cfg.seed).spawn(len(sizes))
     tasks = [dict(cfg=cfg, n=n, seed_seq=s) for n, s in zip(sizes, seeds)]
@@ -231,12 +261,13 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
                     results.append(r)
                     bar.update(t["n"])
     cat = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=loaded.config.get("weights_sha256"),
-                  controller=asdict(cfg.controller_config()),
+    controller = asdict(cfg.controller_config()) if cfg.policy == "mpc" else dict(
+        kind="ilqr", **asdict(ILQRConfig(horizon=cfg.horizon)))
+    config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=weights_sha256, controller=controller,
                   command=cfg.command(out or "OUT.npz"))
     return Dataset(x=cat["x"], u=cat["u"], state=cat["state"], params=cat["params"],
                    param_names=tuple(system.param_names), dt=float(system.dt), system=cfg.system,
                    seed=cfg.seed, config=config)
 
 
-__all__ = ["CollectConfig", "NoisyController", "STARTS", "collect_dataset", "sample_heavy_params"]
+__all__ = ["POLICIES", "CollectConfig", "NoisyController", "STARTS", "collect_dataset", "sample_heavy_params"]
