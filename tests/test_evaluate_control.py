@@ -58,6 +58,11 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
             assert -200 * (np.pi**2 + 0.1 * 64 + 0.004) <= m["return_mean"] <= 0.0 and m["return_std"] >= 0.0
         # the references know the true dynamics: from Gymnasium's starts they all swing up
     assert out["results"]["gym"]["energy_lqr"]["success_cadm"] >= 0.75
+    assert out["outcomes"] is None
+    for start, per in out["by_gravity_torque"].items():
+        assert set(per) == set(out["results"][start])
+        for rows in per.values():
+            assert sum(r["n"] for r in rows) == 4
     assert set(out["latency_ms"]) == LATENCY
     for v in out["latency_ms"].values():
         assert 0.0 < v["median"] <= v["p95"] < 10_000
@@ -96,6 +101,50 @@ def test_references_only_run_needs_no_model(tmp_path):
     assert out["latency_ms"] is None and out["png"] is None
 
 
+def test_outcomes_file_and_gravity_torque_bins_agree_with_the_summary(tmp_path):
+    """The per-instance table (``--outcomes``) holds what the summary is the mean of, and the
+    ``by_gravity_torque`` bins partition the instances by m·g·l/2."""
+    from vcnode.evaluate.breakdown import GRAVITY_TORQUE_EDGES
+
+    repo = SHIPPED_MODEL.parents[2]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    path = tmp_path / "outcomes.npz"
+    proc = subprocess.run(CLI + ["--model", "unused", "--instances", "12", "--seed", "4", "--controllers", "energy_lqr",
+                                 "--workers", "1", "--json", "--no-progress", "--outcomes", str(path)],
+                          capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    assert out["outcomes"] == str(path)
+    with np.load(path, allow_pickle=False) as f:
+        table = {k: f[k] for k in f.files}
+    params = table["params"]
+    assert params.shape == (12, 3) and list(table["param_names"]) == ["g", "m", "l"]
+    np.testing.assert_allclose(table["gravity_torque"], params.prod(axis=1) / 2)
+    assert table["start_state__gym"].shape == (12, 2) and np.all(table["start_state__down"][:, 1] == 0)
+    bins_seen = 0
+    for start in ("gym", "down"):
+        summary = out["results"][start]["energy_lqr"]
+        ret, cadm = table[f"{start}__energy_lqr__return"], table[f"{start}__energy_lqr__cadm"]
+        strict = table[f"{start}__energy_lqr__strict"]
+        assert cadm.dtype == bool and ret.shape == (12,)
+        assert summary["success_cadm"] == pytest.approx(cadm.mean()) and summary["success_strict"] == pytest.approx(strict.mean())
+        assert summary["return_mean"] == pytest.approx(ret.mean())
+        rows = out["by_gravity_torque"][start]["energy_lqr"]
+        assert [r["lo"] for r in rows] == list(GRAVITY_TORQUE_EDGES[:-1]) and rows[-1]["hi"] is None
+        assert sum(r["n"] for r in rows) == 12
+        for r in rows:
+            hi = np.inf if r["hi"] is None else r["hi"]
+            inside = (table["gravity_torque"] >= r["lo"]) & (table["gravity_torque"] < hi)
+            assert r["n"] == inside.sum()
+            if r["n"]:
+                bins_seen += 1
+                assert r["success_cadm"] == pytest.approx(cadm[inside].mean())
+                assert r["return_mean"] == pytest.approx(ret[inside].mean())
+            else:
+                assert r["success_cadm"] is None and r["return_mean"] is None
+    assert bins_seen >= 4  # 12 instances of N(nominal, 30 %) fill more than one bin per start set
+
+
 def test_the_excitation_is_chosen_and_recorded(tmp_path):
     """Same instances, energy pumping against Perlin torques for the first 30 steps: from
     hanging down, pumping leaves the swing-up less to do, so the reference's return is higher."""
@@ -123,6 +172,8 @@ def test_bad_arguments_give_one_error_line(tmp_path):
         (["--model", str(tmp_path), "--instances", "ten"], "--instances must be an integer"),
         (["--model", str(tmp_path), "--controllers", "pid"], "--controllers"),
         (["--model", str(tmp_path), "--excitation", "chirp"], "--excitation must be one of pump, perlin"),
+        (["--model", str(tmp_path), "--outcomes", str(tmp_path / "no" / "o.npz")], "--outcomes: cannot write"),
+        (["--model", str(tmp_path), "--outcomes", str(tmp_path / "o.csv")], "--outcomes: output file must end in .npz"),
         (["--model", str(tmp_path), "--instances", "2"], "error:"),  # a folder that is no checkpoint
         (["--model", str(SHIPPED_MODEL), "--mpc", "sqp_iterations"], "NAME=VALUE"),
         (["--model", str(SHIPPED_MODEL), "--mpc", "sqp=2"], "unknown MPC setting"),

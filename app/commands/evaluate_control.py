@@ -35,6 +35,8 @@ def control(
     rrd: Optional[str] = typer.Option(None, "--rrd", help="Write a Rerun recording (.rrd) of the episodes here."),
     rrd_episodes: str = typer.Option("50", metavar="INT",
                                      help="Episodes recorded per controller and start set (the first instances)."),
+    outcomes: Optional[str] = typer.Option(
+        None, "--outcomes", help="Write every instance's parameters, returns and success flags here (.npz)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (stderr)."),
     mpc: list[str] = mpc_option(),
@@ -76,6 +78,13 @@ def control(
             rrd = str(check_eval_path(rrd))
         except RecordingError as exc:
             fail(f"--rrd: {exc}")
+    if outcomes is not None:
+        from vcnode.data.generate import DatasetError, check_writable
+
+        try:
+            outcomes = str(check_writable(outcomes))
+        except DatasetError as exc:
+            fail(f"--outcomes: {exc}")
     if not names or any(n not in CONTROLLERS for n in names):
         fail(f"--controllers must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}")
     if not start_sets or any(s not in STARTS for s in start_sets):
@@ -93,7 +102,7 @@ def control(
     except ValueError as exc:
         fail(str(exc))
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
-                            starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes,
+                            starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes, outcomes=outcomes,
                             progress=progress, controller_options=options)
     try:
         result = evaluate_control(cfg)
@@ -111,6 +120,16 @@ def format_table(result: dict) -> str:
         for name, m in per.items():
             lines.append(f"{start:6} {name:11} {m['success_cadm']:7.1%} {m['success_strict']:7.1%} "
                          f"{m['return_mean']:8.1f} ± {m['return_std']:6.1f} {m['safe_action_rate']:6.1%}")
+    bins = result.get("by_gravity_torque")
+    if bins:
+        first = next(iter(next(iter(bins.values())).values()))
+        heads = [f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f"{b['lo']:g}+" for b in first]
+        lines.append("success (CaDM) by m·g·l/2 in N·m: " + "  ".join(
+            f"{h} (n {b['n']})" for h, b in zip(heads, first)))
+        for start, per in bins.items():
+            for name, rows in per.items():
+                lines.append(f"{start:6} {name:11} " + " ".join(
+                    f"{b['success_cadm']:7.1%}" if b["n"] else f"{'-':>7}" for b in rows))
     lat = result.get("latency_ms")
     if lat:
         lines.append("latency ms (median / p95): " + ", ".join(
@@ -119,6 +138,8 @@ def format_table(result: dict) -> str:
         lines.append(f"figure: {result['png']}")
     if result.get("rrd"):
         lines.append(f"recording: {result['rrd']}")
+    if result.get("outcomes"):
+        lines.append(f"per-instance outcomes: {result['outcomes']}")
     return "\n".join(lines)
 
 

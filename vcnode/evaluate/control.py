@@ -30,6 +30,10 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   ``return_std`` (Gymnasium return: minus the summed cost over all 200 steps, ≤ 0),
   ``safe_action_rate`` (fraction of controlled steps that took the QP's safe action; 0 for
   the references), ``n`` (episodes)
+- ``by_gravity_torque``: ``{start: {controller: [bin, ...]}}``, the same metrics per bin of
+  the peak gravity torque m·g·l/2 (N·m; bins 0–4, 4–5, 5–6, 6–8, 8+): ``{"lo", "hi" (null for
+  the last), "n", "success_cadm", "success_strict", "return_mean"}`` (null where n is 0;
+  :mod:`vcnode.evaluate.breakdown`)
 - ``latency_ms`` (learned controller, per control step and instance, milliseconds):
   ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``
   (batched call time / chunk size), ``qp`` (per-instance planning: its share of the batched
@@ -42,6 +46,9 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 - ``rrd`` (str or null): the Rerun recording written (``rrd``): per start set and controller
   its metrics and the first ``rrd_episodes`` episodes' θ, θ̇, torque and stage cost
   (paths in :mod:`vcnode.recording.layout`, ``/eval/control``)
+- ``outcomes`` (str or null): the per-instance table written (``outcomes``, an ``.npz``:
+  parameters, start states, and per start set and controller every return and success flag;
+  :func:`vcnode.evaluate.breakdown.write_outcomes`)
 - ``config``: the :class:`ControlEvalConfig` used, field by field
 - ``controller``: the learned controller's full
   :class:`~vcnode.mpc.controllers.LatentMPCConfig` (``--mpc`` options over the defaults of the
@@ -89,6 +96,8 @@ class ControlEvalConfig:
     png: str | None = None
     #: Rerun recording of the episodes (.rrd), or None
     rrd: str | None = None
+    #: per-instance outcomes (.npz, :func:`vcnode.evaluate.breakdown.write_outcomes`), or None
+    outcomes: str | None = None
     #: episodes recorded per controller and start set (the first instances)
     rrd_episodes: int = 50
     progress: bool = True
@@ -265,6 +274,10 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         from vcnode.recording.log_eval import check_eval_path
 
         check_eval_path(cfg.rrd)  # RecordingError (a ValueError) before any work
+    if cfg.outcomes:
+        from vcnode.data.generate import check_writable
+
+        check_writable(cfg.outcomes)  # DatasetError (a ValueError) before any work
     if "vcnode" in cfg.controllers:
         _mpc_config(cfg)  # fail early on a bad option,
         _predictor(cfg.model)  # and with the checkpoint's own message
@@ -339,6 +352,12 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     png = None
     if cfg.png:
         png = str(write_figure(cfg.png, merged, cfg))
+    from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
+
+    per_instance = {key: {k: m[k] for k in ("returns", "cadm", "strict")} for key, m in merged.items()}
+    if cfg.outcomes:
+        write_outcomes(cfg.outcomes, params, tuple(system.param_names),
+                       {s: starts[s] for s in cfg.starts}, per_instance)
     result = {
         "model": cfg.model,
         "system": cfg.system,
@@ -355,9 +374,11 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
             for i, name in enumerate(system.param_names)
         },
         "results": results,
+        "by_gravity_torque": by_gravity_torque(params, per_instance),
         "latency_ms": latency,
         "png": png,
         "rrd": cfg.rrd or None,
+        "outcomes": cfg.outcomes or None,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "controller": asdict(_mpc_config(cfg)) if "vcnode" in cfg.controllers else None,
     }
