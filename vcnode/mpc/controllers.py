@@ -159,6 +159,11 @@ class LatentMPCConfig:
     #: upright, the offset correction's region, the error at the current state,
     #: :func:`vcnode.mpc.cost.round_trip_target`). See the module docstring
     round_trip: str = "held"
+    #: move suppression for instances held near upright (the offset correction's gate): a
+    #: weight on ``(u_k - u_{k-1})²`` (N·m)² over the plan, ``u_{-1}`` the torque applied
+    #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables. Short, light pendulums (fast
+    #: dynamics, high gain) otherwise settle into a ±2 N·m period-two chatter there
+    held_move_weight: float = 0.0
     #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
     #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
@@ -192,6 +197,8 @@ class LatentMPCConfig:
         if starts[0] != "shifted" or len(set(starts)) != len(starts) or not set(starts) <= set(SQP_STARTS):
             raise ValueError(f"sqp_starts must be 'shifted' followed by distinct names from {', '.join(SQP_STARTS[1:])}, "
                              f"comma-separated; got {self.sqp_starts!r}")
+        if not self.held_move_weight >= 0:
+            raise ValueError(f"held_move_weight must be at least 0, got {self.held_move_weight}")
         if not 0.0 < self.sqp_starts_margin <= 1.0:
             raise ValueError(f"sqp_starts_margin must be in (0, 1], got {self.sqp_starts_margin}")
         if not self.speed_weight > 0:
@@ -353,8 +360,11 @@ class LatentMPCController:
                 prev = [self._previous(i) for i in range(sl.start, sl.stop)]
                 shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
                 qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
+                move = None
+                if cfg.held_move_weight > 0 and near[sl].any():
+                    move = (cfg.held_move_weight * near[sl], np.nan_to_num(uh[sl, -1]))
                 best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite,
-                                         explore=obs[sl, 0] <= cfg.sqp_starts_max_cos)
+                                         explore=obs[sl, 0] <= cfg.sqp_starts_max_cos, move=move)
                 plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s

@@ -256,6 +256,29 @@ def gauss_newton_stage_costs(
     return factored_weights(J, rho), zt
 
 
+def move_terms(weight: np.ndarray, u_last: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Move suppression ``w Σ_{k=0}^{H-1} |u_k - u_{k-1}|²`` (u in N·m, ``u_{-1}`` the torque
+    applied last) as terms of the condensed QP's ``½ UᵀPU + qᵀU`` over ``U = (u_0 … u_{H-1})``:
+    ``(dP (e,H·nu,H·nu), dq (e,H·nu))`` with ``dP = 2w DᵀD`` (D the first-difference matrix)
+    and ``dq = -2w u_{-1}`` on u_0. ``weight (e,)``, ``u_last (e,nu)``; the constant
+    ``w |u_{-1}|²`` is left out (see :func:`move_cost`)."""
+    w = np.asarray(weight, dtype=np.float64)
+    u_last = np.asarray(u_last, dtype=np.float64)
+    e, nu = u_last.shape
+    D = np.eye(horizon) - np.eye(horizon, k=-1)  # (Du)_k = u_k - u_{k-1}, u_{-1} moved to q
+    DtD = np.kron(D.T @ D, np.eye(nu))
+    dP = 2.0 * w[:, None, None] * DtD[None]
+    dq = np.zeros((e, horizon * nu))
+    dq[:, :nu] = -2.0 * w[:, None] * u_last
+    return dP, dq
+
+
+def move_cost(weight: np.ndarray, u_last: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """``w Σ_k |u_k - u_{k-1}|²`` of plans ``U (e,H,nu)`` after ``u_last (e,nu)``, ``(e,)``."""
+    steps = np.diff(np.concatenate([np.asarray(u_last, dtype=np.float64)[:, None], U], axis=1), axis=1)
+    return np.asarray(weight, dtype=np.float64) * (steps ** 2).sum(axis=(1, 2))
+
+
 def latent_box(
     model: LatentModel, max_speed: float = 8.0, margin: float = 0.1, grid: int = 73
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vcnode.mpc.cost import LatentCost, factored_weights, gauss_newton_factors, riccati_terminal
+from vcnode.mpc.cost import LatentCost, factored_weights, gauss_newton_factors, move_cost, move_terms, riccati_terminal
 from vcnode.mpc.qp import LatentQP, condense, condense_factored
 
 if TYPE_CHECKING:
@@ -79,30 +79,34 @@ class SQPPlanner:
                  z_bounds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)) -> None:
         self.model, self.cost, self.qp, self.config, self.z_bounds = model, cost, qp, config, z_bounds
 
-    def plan(self, A, B, o, z0, target, shifted, prev, finite, explore=None) -> ChunkPlan:
+    def plan(self, A, B, o, z0, target, shifted, prev, finite, explore=None, move=None) -> ChunkPlan:
         """The SQP from ``shifted`` (the previous plans shifted by one step) and, for the
         instances ``explore (e,)`` (default all), one from each further start of
         ``sqp_starts``; per instance the cheapest solved plan (see the module docstring).
         ``prev``: each instance's previous plan or None; ``finite (e,)``: instances whose
-        model and state are finite (the others, zeroed, get the safe plan). The times and
-        solve counts are summed over all starts."""
+        model and state are finite (the others, zeroed, get the safe plan). ``move``: None or
+        ``(weight (e,), u_last (e,nu))``, the move suppression of :func:`vcnode.mpc.cost.move_terms`
+        (part of the QP and of the planned cost). The times and solve counts are summed over
+        all starts."""
         cfg = self.config
         names = cfg.sqp_starts.split(",")
-        best = self.sqp(A, B, o, z0, target, shifted, prev, finite)
+        best = self.sqp(A, B, o, z0, target, shifted, prev, finite, move)
         idx = np.arange(len(A)) if explore is None else np.flatnonzero(explore)
         if len(names) == 1 or idx.size == 0:
             return best
         constant = {"high": cfg.u_high, "low": cfg.u_low, "zero": 0.0}
         sub = (A[idx], B[idx], o[idx], z0[idx], target[idx])
+        sub_move = None if move is None else (move[0][idx], move[1][idx])
         tc = time.perf_counter()
-        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4]), np.inf)
+        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4], sub_move), np.inf)
         # another start must beat the shifted plan by the margin, and every earlier candidate
         to_beat = cfg.sqp_starts_margin * best_cost
         best.qp_s[idx] += (time.perf_counter() - tc) / idx.size
         for name in names[1:]:
-            cand = self.sqp(*sub, np.full_like(shifted[idx], constant[name]), [prev[i] for i in idx], finite[idx])
+            cand = self.sqp(*sub, np.full_like(shifted[idx], constant[name]), [prev[i] for i in idx], finite[idx],
+                            sub_move)
             tc = time.perf_counter()
-            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4]), np.inf)
+            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4], sub_move), np.inf)
             better = cost < np.minimum(best_cost, to_beat)  # NaN and ties keep the earlier start
             rows = idx[better]
             best.u[rows], best.solved[rows] = cand.u[better], cand.solved[better]
@@ -114,8 +118,9 @@ class SQPPlanner:
             best.n_solves[idx] += cand.n_solves
         return best
 
-    def sqp(self, A, B, o, z0, target, warm, prev, finite) -> ChunkPlan:
-        """``sqp_iterations`` rounds of lift, condense and solve from the plans ``warm``."""
+    def sqp(self, A, B, o, z0, target, warm, prev, finite, move=None) -> ChunkPlan:
+        """``sqp_iterations`` rounds of lift, condense and solve from the plans ``warm``
+        (``move``: see :meth:`plan`)."""
         cfg, H = self.config, self.config.horizon
         e, nu = len(A), warm.shape[-1]
         out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=["not_run"] * e,
@@ -123,6 +128,7 @@ class SQPPlanner:
         zl, zh = self.z_bounds
         R = self.cost.R
         iterations = cfg.sqp_iterations if cfg.cost_mode == "gauss_newton" else 1
+        dP, dq = move_terms(*move, H) if move is not None else (None, None)
         for _ in range(iterations):
             tc = time.perf_counter()
             if cfg.cost_mode == "gauss_newton":
@@ -133,6 +139,9 @@ class SQPPlanner:
             else:
                 Qf = riccati_terminal(A, B, self.cost.Q, R, cfg.terminal_doublings)
                 cq = condense(A, B, o, z0, self.cost.z_ref, self.cost.Q, R, Qf, H, with_gamma=cfg.state_bounds)
+            P, q = cq.P, cq.q
+            if dP is not None:
+                P, q = P + dP, q + dq.reshape(q.shape)
             out.qp_s += (time.perf_counter() - tc) / e
             for j in range(e):
                 if not finite[j]:
@@ -140,7 +149,7 @@ class SQPPlanner:
                     out.status[j] = "invalid_input: non-finite identified model or latent state"
                     continue
                 sol = self.qp.solve_condensed(
-                    cq.P[j], cq.q[j], None if cq.gamma is None else cq.gamma[j], cq.free[j], zl, zh,
+                    P[j], q[j], None if cq.gamma is None else cq.gamma[j], cq.free[j], zl, zh,
                     warm_plan=warm[j], previous_plan=no_plan(prev[j], H, nu),
                 )
                 out.u[j], out.solved[j], out.status[j] = sol.u, sol.solved, sol.status
@@ -150,15 +159,18 @@ class SQPPlanner:
             warm = out.u.copy()
         return out
 
-    def plan_cost(self, A, B, o, z0, U, target) -> np.ndarray:
+    def plan_cost(self, A, B, o, z0, U, target, move=None) -> np.ndarray:
         """The planned objective ``(e,)`` of plans ``U`` linearised along their own rollout —
         what the QP minimises, evaluated at its solution: the decoded stage residuals
         ``wrap(θ - θ*)² + w (θ̇ - θ̇*)²`` of z_1..z_{H-1} (plus the ridge), the Riccati
-        cost-to-go at z_H and ``0.001 Σ u²``. In ``cost_mode="fixed"`` the fixed quadratic."""
+        cost-to-go at z_H and ``0.001 Σ u²``, plus the move suppression ``move`` (see :meth:`plan`).
+        In ``cost_mode="fixed"`` the fixed quadratic."""
         cfg = self.config
         Z = rollout(A, B, o, z0, U)
         R = self.cost.R
         torque = np.einsum("ekn,nm,ekm->e", U, R, U)
+        if move is not None:
+            torque = torque + move_cost(*move, U)
         if cfg.cost_mode != "gauss_newton":
             Qf = riccati_terminal(A, B, self.cost.Q, R, cfg.terminal_doublings)
             d = Z - self.cost.z_ref
