@@ -52,7 +52,39 @@ def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums():
     assert np.all(np.abs(held.theta[:, -50:]) < 0.1) and np.all(np.abs(held.state[:, -50:, 1]) < 0.5)
 
 
+def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held():
+    """With ``held_move_chatter`` the suppression starts only once the held torque chatters,
+    stays on while the instance is held (a gate that let go would let the chatter return),
+    and is off again once it leaves the held region; in closed loop the short pendulum is
+    held still."""
+    model = shipped_predictor()
+    cfg = LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0)
+    ctrl = LatentMPCController(model, cfg)
+    th = np.full(30, 0.02)
+    held_obs = np.stack([np.cos(th), np.sin(th), np.zeros(30)], axis=1)[None]  # (1, 30, 3), held near upright
+    steady = np.full((1, 30, 1), 0.1)
+    chatter = steady.copy()
+    chatter[0, -8:, 0] = [2, -2, 2, -2, 2, -2, 2, -2]
+    now = held_obs[:, -1]
+    ctrl.act_batch(held_obs, steady, now)
+    assert not ctrl.suppressing[0]  # held but steady: no suppression
+    ctrl.act_batch(held_obs, chatter, now)
+    assert ctrl.suppressing[0]  # held and chattering: on
+    ctrl.act_batch(held_obs, steady, now)
+    assert ctrl.suppressing[0]  # still held: stays on though the torque is steady now
+    swinging = held_obs.copy()
+    swinging[0, -1] = [np.cos(1.0), np.sin(1.0), 2.0]
+    ctrl.act_batch(swinging, steady, swinging[:, -1])
+    assert not ctrl.suppressing[0]  # left the held region: off
+    # closed loop: the short pendulum of the test above, from hanging down
+    system = Pendulum()
+    ep = run_batch(system, np.array([[7.62, 1.07, 0.43]]), system.initial_state(np.random.default_rng(0), 1, "down"),
+                   LatentMPCController(model, cfg), steps=200, excitation=make_excitation("pump", 1, 0, 30))
+    assert np.abs(np.diff(ep.u[0, -50:, 0])).mean() < 0.1 and np.all(np.abs(ep.theta[0, -50:]) < 0.1)
+
+
 def test_held_move_weight_is_checked():
     assert mpc_config({"held_move_weight": 0.01}).held_move_weight == 0.01
-    with pytest.raises(ValueError, match="held_move_weight"):
-        mpc_config({"held_move_weight": -1.0})
+    for bad in ({"held_move_weight": -1.0}, {"held_move_chatter": -0.5}):
+        with pytest.raises(ValueError, match="held_move_weight and held_move_chatter"):
+            mpc_config(bad)

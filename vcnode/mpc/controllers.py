@@ -164,6 +164,10 @@ class LatentMPCConfig:
     #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables. Short, light pendulums (fast
     #: dynamics, high gain) otherwise settle into a ±2 N·m period-two chatter there
     held_move_weight: float = 0.0
+    #: ... only where the torque chatters: the mean |u_j - u_{j-1}| of the last
+    #: ``offset_steps`` applied torques is at least this (N·m; 0: wherever held). Heavy
+    #: pendulums held near upright need their torque to move fast, light ones chatter
+    held_move_chatter: float = 0.0
     #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
     #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
@@ -197,8 +201,9 @@ class LatentMPCConfig:
         if starts[0] != "shifted" or len(set(starts)) != len(starts) or not set(starts) <= set(SQP_STARTS):
             raise ValueError(f"sqp_starts must be 'shifted' followed by distinct names from {', '.join(SQP_STARTS[1:])}, "
                              f"comma-separated; got {self.sqp_starts!r}")
-        if not self.held_move_weight >= 0:
-            raise ValueError(f"held_move_weight must be at least 0, got {self.held_move_weight}")
+        if not (self.held_move_weight >= 0 and self.held_move_chatter >= 0):
+            raise ValueError(f"held_move_weight and held_move_chatter must be at least 0, got "
+                             f"{self.held_move_weight}, {self.held_move_chatter}")
         if not 0.0 < self.sqp_starts_margin <= 1.0:
             raise ValueError(f"sqp_starts_margin must be in (0, 1], got {self.sqp_starts_margin}")
         if not self.speed_weight > 0:
@@ -277,11 +282,14 @@ class LatentMPCController:
         self.gn_target = decoded_target(model)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
         self.models: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kept (A, B, o)
+        #: (E,) instances whose move suppression is on (``held_move_chatter``; stays on while held)
+        self.suppressing: np.ndarray | None = None
 
     def reset(self, n: int | None = None) -> None:
         """Forget previous plans and kept models (start of new episodes)."""
         self.plans = None if n is None else np.full((n, self.config.horizon, self.nu), np.nan)
         self.models = None
+        self.suppressing = None
 
     # ------------------------------------------------------------------ batched
     def act_batch(
@@ -342,6 +350,15 @@ class LatentMPCController:
                 status[i] = error
         else:
             target = np.broadcast_to(self.gn_target, (E, 2)).copy()
+            suppress = near.copy()
+            if cfg.held_move_chatter > 0:
+                # switched on by chatter while held, and kept on until the instance leaves the
+                # held region (else the suppression stops the chatter, lets go, and it returns)
+                k = max(2, min(cfg.offset_steps, uh.shape[1]) + 1)
+                swing = np.abs(np.diff(uh[:, -k:], axis=1)).sum(axis=-1).mean(axis=1)
+                was = self.suppressing if self.suppressing is not None and len(self.suppressing) == E else np.zeros(E, bool)
+                suppress &= was | (swing >= cfg.held_move_chatter)
+                self.suppressing = suppress
             if cfg.round_trip == "held" and near.any():
                 target[near] = round_trip_target(self.model, obs[near])
             for lo in range(0, E, cfg.chunk):
@@ -361,8 +378,8 @@ class LatentMPCController:
                 shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
                 qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
                 move = None
-                if cfg.held_move_weight > 0 and near[sl].any():
-                    move = (cfg.held_move_weight * near[sl], np.nan_to_num(uh[sl, -1]))
+                if cfg.held_move_weight > 0 and suppress[sl].any():
+                    move = (cfg.held_move_weight * suppress[sl], np.nan_to_num(uh[sl, -1]))
                 best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite,
                                          explore=obs[sl, 0] <= cfg.sqp_starts_max_cos, move=move)
                 plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
