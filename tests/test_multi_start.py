@@ -90,28 +90,3 @@ def test_sqp_starts_is_a_checked_setting(starts):
 
 def test_sqp_starts_accepts_named_constant_plans():
     assert mpc_config({"sqp_starts": "shifted,zero,low"}).sqp_starts == "shifted,zero,low"
-
-
-def test_a_margin_keeps_the_shifted_plan_unless_another_is_much_cheaper(windows):
-    model, A, B, o, z0, xh, uh, obs = windows
-    fixed = dict(offset_steps=0, round_trip="target")
-    single_ctrl = LatentMPCController(model, LatentMPCConfig(**fixed))
-    _, single = single_ctrl.act_batch(xh, uh, obs)
-    _, multi = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed)).act_batch(xh, uh, obs)
-    target = np.broadcast_to(single_ctrl.gn_target, (len(A), 2))
-    cost = {k: single_ctrl.planner.plan_cost(A, B, o, z0, p.plan, target) for k, p in (("single", single), ("multi", multi))}
-    ratio = cost["multi"] / cost["single"]
-    switched = ratio < 0.99
-    assert switched.any()
-    margin = float(np.clip(np.median(ratio[switched]) * 1.001, 1e-3, 1.0))  # between the switches' ratios
-    _, kept = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_margin=margin,
-                                                         **fixed)).act_batch(xh, uh, obs)
-    cost_kept = single_ctrl.planner.plan_cost(A, B, o, z0, kept.plan, target)
-    same_as_single = np.all(np.abs(kept.plan - single.plan) < 1e-3, axis=(1, 2))
-    # every instance either keeps the shifted plan or applies one cheaper than margin x its cost
-    assert np.all(same_as_single | (cost_kept < margin * cost["single"] * (1 + 1e-6)))
-    # the much cheaper switches still happen, the marginal ones do not
-    assert np.any(~same_as_single) and np.any(same_as_single & switched)
-    for bad in (0.0, 1.5):
-        with pytest.raises(ValueError, match="sqp_starts_margin"):
-            mpc_config({"sqp_starts_margin": bad})

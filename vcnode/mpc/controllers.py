@@ -176,10 +176,6 @@ class LatentMPCConfig:
     #: ... the further starts only for instances whose current cos θ is at most this
     #: (0: below horizontal, where the swing is decided; 1: always)
     sqp_starts_max_cos: float = 1.0
-    #: ... and another start's plan replaces the shifted one only where its planned cost is
-    #: below this fraction of the shifted plan's (1: any cheaper plan; smaller values keep
-    #: the plan unless the other is much cheaper, against switching back and forth)
-    sqp_starts_margin: float = 1.0
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -204,8 +200,6 @@ class LatentMPCConfig:
         if not (self.held_move_weight >= 0 and self.held_move_chatter >= 0):
             raise ValueError(f"held_move_weight and held_move_chatter must be at least 0, got "
                              f"{self.held_move_weight}, {self.held_move_chatter}")
-        if not 0.0 < self.sqp_starts_margin <= 1.0:
-            raise ValueError(f"sqp_starts_margin must be in (0, 1], got {self.sqp_starts_margin}")
         if not self.speed_weight > 0:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
 

@@ -13,8 +13,7 @@ starts from, the previous plan shifted by one step. With ``sqp_starts="shifted,h
 the SQP also runs from the constant torques ``u_high`` and ``u_low`` (push either way
 throughout), and the plan of least planned cost (:meth:`SQPPlanner.plan_cost`: what the QP
 minimises, at the plan's own linearisation) is applied; ties keep the earlier start, so the
-shifted plan wins unless another is strictly cheaper (``sqp_starts_margin`` < 1: cheaper than
-that fraction of the shifted plan's cost). Planning costs as many times as there
+shifted plan wins unless another is strictly cheaper. Planning costs as many times as there
 are starts; one OSQP solve does not change.
 
 Shapes: a chunk of ``e`` instances, horizon ``H``, latent size ``nz``, ``nu`` controls;
@@ -99,15 +98,13 @@ class SQPPlanner:
         sub_move = None if move is None else (move[0][idx], move[1][idx])
         tc = time.perf_counter()
         best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4], sub_move), np.inf)
-        # another start must beat the shifted plan by the margin, and every earlier candidate
-        to_beat = cfg.sqp_starts_margin * best_cost
         best.qp_s[idx] += (time.perf_counter() - tc) / idx.size
         for name in names[1:]:
             cand = self.sqp(*sub, np.full_like(shifted[idx], constant[name]), [prev[i] for i in idx], finite[idx],
                             sub_move)
             tc = time.perf_counter()
             cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4], sub_move), np.inf)
-            better = cost < np.minimum(best_cost, to_beat)  # NaN and ties keep the earlier start
+            better = cost < best_cost  # NaN and ties keep the earlier start
             rows = idx[better]
             best.u[rows], best.solved[rows] = cand.u[better], cand.solved[better]
             for j, i in zip(np.flatnonzero(better), rows):
