@@ -71,7 +71,18 @@ At every control step, for each instance:
    warm-started from the instance's previous plan shifted by one step. Steps 2 and 3 are
    :class:`vcnode.mpc.sqp.SQPPlanner`; with ``sqp_starts="shifted,high,low"`` (multi-start)
    they also run from the constant torques ±2 (``sqp_starts_max_cos=0``: only below horizontal)
-   and the plan of least planned cost is applied (measured in the README; not the default);
+   and the plan of least planned cost is applied (measured in the README; not the default).
+   **Move suppression while held** (``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m):
+   short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
+   upright by a torque flipping between about ±2 N·m every step, a period-two limit cycle
+   that fails the strict rule (|θ̇| up to 0.8 rad/s). Once an instance in the offset
+   correction's region shows it (mean |Δu| of its last torques ≥ 2 N·m), a weight 0.01 on
+   ``(u_k - u_{k-1})²`` is added to its QP (:func:`vcnode.mpc.cost.move_terms`) and kept
+   while it stays there. On the 2000 fresh instances of seed 2026 the strict success went
+   from 87.2 to 89.4 % (gym) and 84.9 to 86.8 % (down), the light pendulums' from 91 to 96 %,
+   CaDM unchanged (87.5 to 87.3 %, 84.7 to 84.7 %). Suppressed wherever held (no chatter
+   gate) the heavy pendulums fell instead (development set, gym starts: 0.77 CaDM against
+   0.91);
 4. apply the first control. A failed step (identification error, non-finite model, solver
    status other than solved) applies the QP's safe action (previous plan shifted, else 0)
    and is reported in ``info``; it never raises.
@@ -163,11 +174,13 @@ class LatentMPCConfig:
     #: weight on ``(u_k - u_{k-1})²`` (N·m)² over the plan, ``u_{-1}`` the torque applied
     #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables. Short, light pendulums (fast
     #: dynamics, high gain) otherwise settle into a ±2 N·m period-two chatter there
-    held_move_weight: float = 0.0
+    held_move_weight: float = 0.01
     #: ... only where the torque chatters: the mean |u_j - u_{j-1}| of the last
-    #: ``offset_steps`` applied torques is at least this (N·m; 0: wherever held). Heavy
-    #: pendulums held near upright need their torque to move fast, light ones chatter
-    held_move_chatter: float = 0.0
+    #: ``offset_steps`` applied torques is at least this (N·m; 0: wherever held), and from
+    #: then on while held. Heavy pendulums held near upright need their torque to move fast
+    #: (suppressed wherever held, the development set's CaDM success fell from 0.91 to 0.77),
+    #: light ones chatter
+    held_move_chatter: float = 2.0
     #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
     #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
