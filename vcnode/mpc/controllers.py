@@ -175,8 +175,8 @@ class LatentMPCConfig:
     #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables. Short, light pendulums (fast
     #: dynamics, high gain) otherwise settle into a ±2 N·m period-two chatter there
     held_move_weight: float = 0.01
-    #: ... only where the torque chatters: the mean |u_j - u_{j-1}| of the last
-    #: ``offset_steps`` applied torques is at least this (N·m; 0: wherever held), and from
+    #: ... only where the torque chatters: the mean |u_j - u_{j-1}| over the last
+    #: ``offset_steps`` steps of applied torque is at least this (N·m; 0: wherever held), and from
     #: then on while held. Heavy pendulums held near upright need their torque to move fast
     #: (suppressed wherever held, the development set's CaDM success fell from 0.91 to 0.77),
     #: light ones chatter
