@@ -63,6 +63,14 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
         assert set(per) == set(out["results"][start])
         for rows in per.values():
             assert sum(r["n"] for r in rows) == 4
+    from vcnode.evaluate.failure_modes import MODES
+
+    for start, per in out["failure_modes"].items():
+        assert set(per) == set(out["results"][start])
+        for name, fr in per.items():
+            assert list(fr) == list(MODES) and sum(fr.values()) == pytest.approx(1.0)
+            # the held modes are CaDM's successes
+            assert fr["held"] + fr["held_off"] == pytest.approx(out["results"][start][name]["success_cadm"])
     assert set(out["latency_ms"]) == LATENCY
     for v in out["latency_ms"].values():
         assert 0.0 < v["median"] <= v["p95"] < 10_000
@@ -129,6 +137,8 @@ def test_outcomes_file_and_gravity_torque_bins_agree_with_the_summary(tmp_path):
         assert cadm.dtype == bool and ret.shape == (12,)
         assert summary["success_cadm"] == pytest.approx(cadm.mean()) and summary["success_strict"] == pytest.approx(strict.mean())
         assert summary["return_mean"] == pytest.approx(ret.mean())
+        mode = table[f"{start}__energy_lqr__mode"]
+        assert mode.shape == (12,) and np.all(np.isin(mode, ["held", "held_off"]) == cadm)
         rows = out["by_gravity_torque"][start]["energy_lqr"]
         assert [r["lo"] for r in rows] == list(GRAVITY_TORQUE_EDGES[:-1]) and rows[-1]["hi"] is None
         assert sum(r["n"] for r in rows) == 12
@@ -140,6 +150,7 @@ def test_outcomes_file_and_gravity_torque_bins_agree_with_the_summary(tmp_path):
                 bins_seen += 1
                 assert r["success_cadm"] == pytest.approx(cadm[inside].mean())
                 assert r["return_mean"] == pytest.approx(ret[inside].mean())
+                assert r["modes"]["held"] == pytest.approx(np.mean(mode[inside] == "held"))
             else:
                 assert r["success_cadm"] is None and r["return_mean"] is None
     assert bins_seen >= 4  # 12 instances of N(nominal, 30 %) fill more than one bin per start set

@@ -130,6 +130,13 @@ def format_table(result: dict) -> str:
             for name, rows in per.items():
                 lines.append(f"{start:6} {name:11} " + " ".join(
                     f"{b['success_cadm']:7.1%}" if b["n"] else f"{'-':>7}" for b in rows))
+    modes = result.get("failure_modes")
+    if modes:
+        names = list(next(iter(next(iter(modes.values())).values())))
+        lines.append("how episodes ended: " + " ".join(f"{n:>12}" for n in names))
+        for start, per in modes.items():
+            for name, fr in per.items():
+                lines.append(f"{start:6} {name:11} " + " ".join(f"{fr[n]:12.1%}" for n in names))
     lat = result.get("latency_ms")
     if lat:
         lines.append("latency ms (median / p95): " + ", ".join(

@@ -7,7 +7,7 @@ a swing-up takes and how precisely a pendulum must arrive to be caught.
 - :func:`by_gravity_torque`: success and return per bin of ``m·g·l/2``
   (``GRAVITY_TORQUE_EDGES``), the JSON's ``by_gravity_torque``.
 - :func:`write_outcomes`: every instance's parameters, start states and, per start set and
-  controller, its return and both success flags, to an ``.npz`` (``--outcomes``), for any
+  controller, its return, both success flags and failure mode, to an ``.npz`` (``--outcomes``), for any
   other breakdown.
 """
 
@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from vcnode.data.generate import write_npz
+from vcnode.evaluate.failure_modes import mode_fractions
 
 #: bin edges of m·g·l/2 in N·m (the training distribution's range is about 0.3 to 20)
 GRAVITY_TORQUE_EDGES = (0.0, 4.0, 5.0, 6.0, 8.0, float("inf"))
@@ -34,8 +35,10 @@ def by_gravity_torque(params: np.ndarray, outcomes: dict[tuple[str, str], dict[s
                       ) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """``{start: {controller: [bin, ...]}}`` with one bin per interval of ``GRAVITY_TORQUE_EDGES``:
     ``{"lo", "hi" (N·m; null for no upper edge), "n", "success_cadm", "success_strict",
-    "return_mean"}`` (fractions and return of the bin's instances; null where ``n`` is 0).
-    ``outcomes[(start, controller)]`` holds per-instance ``returns``, ``cadm``, ``strict`` (E,)."""
+    "return_mean"}`` (fractions and return of the bin's instances; null where ``n`` is 0), and
+    ``"modes"`` (:func:`vcnode.evaluate.failure_modes.mode_fractions`; null where ``n`` is 0)
+    where the outcomes have them. ``outcomes[(start, controller)]`` holds per-instance
+    ``returns``, ``cadm``, ``strict`` and optionally ``mode`` (E,)."""
     torque = gravity_torque(params)
     edges = GRAVITY_TORQUE_EDGES
     table: dict[str, dict[str, list[dict[str, Any]]]] = {}
@@ -48,9 +51,11 @@ def by_gravity_torque(params: np.ndarray, outcomes: dict[tuple[str, str], dict[s
             def mean(key: str) -> float | None:
                 return float(np.mean(m[key][inside])) if n else None
 
-            rows.append({"lo": lo, "hi": hi if np.isfinite(hi) else None, "n": n,
-                         "success_cadm": mean("cadm"), "success_strict": mean("strict"),
-                         "return_mean": mean("returns")})
+            row = {"lo": lo, "hi": hi if np.isfinite(hi) else None, "n": n,
+                   "success_cadm": mean("cadm"), "success_strict": mean("strict"), "return_mean": mean("returns")}
+            if "mode" in m:
+                row["modes"] = mode_fractions(m["mode"][inside]) if n else None
+            rows.append(row)
         table.setdefault(start, {})[controller] = rows
     return table
 
@@ -61,7 +66,8 @@ def write_outcomes(path: str | Path, params: np.ndarray, param_names: tuple[str,
     :func:`vcnode.data.generate.check_writable`; written to a temporary name and
     renamed, :func:`vcnode.data.generate.write_npz`). Arrays: ``params (E, P)``, ``param_names (P,)``, ``gravity_torque (E,)``,
     ``start_state__<start> (E, ds)``, and per start set and controller
-    ``<start>__<controller>__return``, ``__cadm``, ``__strict`` (E,). Returns the path."""
+    ``<start>__<controller>__return``, ``__cadm``, ``__strict`` (E,) and, where the outcomes
+    have them, ``__mode`` (E,) strings (:mod:`vcnode.evaluate.failure_modes`). Returns the path."""
     path = Path(path)
     arrays: dict[str, np.ndarray] = {
         "params": np.asarray(params, dtype=np.float64),
@@ -74,6 +80,8 @@ def write_outcomes(path: str | Path, params: np.ndarray, param_names: tuple[str,
         arrays[f"{start}__{controller}__return"] = np.asarray(m["returns"], dtype=np.float64)
         arrays[f"{start}__{controller}__cadm"] = np.asarray(m["cadm"], dtype=bool)
         arrays[f"{start}__{controller}__strict"] = np.asarray(m["strict"], dtype=bool)
+        if "mode" in m:
+            arrays[f"{start}__{controller}__mode"] = np.asarray(m["mode"])
     write_npz(path, arrays)
     return path
 

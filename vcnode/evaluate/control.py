@@ -33,7 +33,11 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 - ``by_gravity_torque``: ``{start: {controller: [bin, ...]}}``, the same metrics per bin of
   the peak gravity torque m·g·l/2 (N·m; bins 0–4, 4–5, 5–6, 6–8, 8+): ``{"lo", "hi" (null for
   the last), "n", "success_cadm", "success_strict", "return_mean"}`` (null where n is 0;
-  :mod:`vcnode.evaluate.breakdown`)
+  :mod:`vcnode.evaluate.breakdown`), and ``"modes"``, the fractions of the bin's episodes in
+  each failure mode (as ``failure_modes``)
+- ``failure_modes``: ``{start: {controller: {mode: fraction}}}``, how the episodes ended, with
+  mode in ``held``, ``held_off``, ``late``, ``over_the_top``, ``fell_back``, ``never_up``
+  (fractions of all episodes, summing to 1; :mod:`vcnode.evaluate.failure_modes`)
 - ``latency_ms`` (learned controller, per control step and instance, milliseconds):
   ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``
   (batched call time / chunk size), ``qp`` (per-instance planning: its share of the batched
@@ -47,7 +51,8 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   its metrics and the first ``rrd_episodes`` episodes' θ, θ̇, torque and stage cost
   (paths in :mod:`vcnode.recording.layout`, ``/eval/control``)
 - ``outcomes`` (str or null): the per-instance table written (``outcomes``, an ``.npz``:
-  parameters, start states, and per start set and controller every return and success flag;
+  parameters, start states, and per start set and controller every return, success flag and
+  failure mode;
   :func:`vcnode.evaluate.breakdown.write_outcomes`)
 - ``config``: the :class:`ControlEvalConfig` used, field by field
 - ``controller``: the learned controller's full
@@ -191,7 +196,8 @@ def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray):
 def run_task(task: dict) -> dict:
     """One controller on a chunk of instances: ``task`` = ``cfg``, ``start``, ``controller``,
     ``index (E,)``, ``params (E, P)``, ``state0 (E, ds)``, ``excitation (E, n_exc, du)``; returns
-    per-instance ``returns``, ``cadm``, ``strict``, ``safe`` and the latency and trace arrays."""
+    per-instance ``returns``, ``cadm``, ``strict``, ``mode`` (:mod:`vcnode.evaluate.failure_modes`), ``safe`` and the latency and trace arrays."""
+    from vcnode.evaluate.failure_modes import episode_modes
     from vcnode.mpc.closed_loop import run_batch
     from vcnode.systems import get_system
 
@@ -202,6 +208,7 @@ def run_task(task: dict) -> dict:
     ep = run_batch(system, params, state0, controller, steps=cfg.steps, excitation=episode_excitation(cfg, exc),
                    history=cfg.excitation_steps)
     theta, theta_dot = ep.theta, ep.state[..., 1]
+    cadm, strict = success_cadm(theta), success_strict(theta, theta_dot)
     ctrl = slice(ep.excitation_steps, cfg.steps)
     keep = task["index"] < TRACE_INSTANCES
     rec = task["index"] < (cfg.rrd_episodes if cfg.rrd else 0)
@@ -210,8 +217,9 @@ def run_task(task: dict) -> dict:
         "controller": task["controller"],
         "index": task["index"],
         "returns": ep.returns,
-        "cadm": success_cadm(theta),
-        "strict": success_strict(theta, theta_dot),
+        "cadm": cadm,
+        "strict": strict,
+        "mode": episode_modes(theta, cadm, strict, ep.excitation_steps),
         "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
         "qp_s": ep.qp_s[:, ctrl].ravel(),
         "solve_s": ep.solve_s[:, ctrl].ravel(),
@@ -324,7 +332,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
             outs = sorted((o for o in outputs if o["start"] == start and o["controller"] == controller),
                           key=lambda o: o["index"][0])
             m = {k: np.concatenate([o[k] for o in outs]) for k in
-                 ("returns", "cadm", "strict", "safe", "qp_s", "solve_s", "identify_per_instance_s", "trace_index")}
+                 ("returns", "cadm", "strict", "mode", "safe", "qp_s", "solve_s", "identify_per_instance_s", "trace_index")}
             m["trace_theta"] = np.concatenate([o["trace_theta"] for o in outs]) if outs else np.zeros((0, cfg.steps + 1))
             for k in ("rec_index", "rec_state", "rec_torque", "rec_cost"):
                 m[k] = np.concatenate([o[k] for o in outs])
@@ -353,8 +361,9 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     if cfg.png:
         png = str(write_figure(cfg.png, merged, cfg))
     from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
+    from vcnode.evaluate.failure_modes import mode_fractions
 
-    per_instance = {key: {k: m[k] for k in ("returns", "cadm", "strict")} for key, m in merged.items()}
+    per_instance = {key: {k: m[k] for k in ("returns", "cadm", "strict", "mode")} for key, m in merged.items()}
     if cfg.outcomes:
         write_outcomes(cfg.outcomes, params, tuple(system.param_names),
                        {s: starts[s] for s in cfg.starts}, per_instance)
@@ -375,6 +384,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         },
         "results": results,
         "by_gravity_torque": by_gravity_torque(params, per_instance),
+        "failure_modes": {s: {c: mode_fractions(merged[(s, c)]["mode"]) for c in cfg.controllers} for s in cfg.starts},
         "latency_ms": latency,
         "png": png,
         "rrd": cfg.rrd or None,
