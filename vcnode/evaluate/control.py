@@ -36,7 +36,7 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   :mod:`vcnode.evaluate.breakdown`), and ``"modes"``, the fractions of the bin's episodes in
   each failure mode (as ``failure_modes``)
 - ``failure_modes``: ``{start: {controller: {mode: fraction}}}``, how the episodes ended, with
-  mode in ``held``, ``held_off``, ``late``, ``over_the_top``, ``fell_back``, ``never_up``
+  mode in ``held``, ``held_off``, ``over_the_top``, ``fell_back``, ``late``, ``never_up``
   (fractions of all episodes, summing to 1; :mod:`vcnode.evaluate.failure_modes`)
 - ``latency_ms`` (learned controller, per control step and instance, milliseconds):
   ``identify_single`` (one-instance identification call), ``identify_batched_per_instance``

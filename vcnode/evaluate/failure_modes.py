@@ -1,4 +1,4 @@
-"""How each episode of a control evaluation ended: held, held off, late, over the top, fell back, never up.
+"""How each episode of a control evaluation ended: held, held off, over the top, fell back, late, never up.
 
 The success rules say *whether* a swing-up worked; this says *how* it failed. It reads the
 wrapped angle θ(t) of an episode and its *visits* to CaDM's region |θ| < π/3, maximal runs of
