@@ -35,13 +35,10 @@ from vcnode.models.predictor import Predictor
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.sqp import rollout
 from vcnode.systems import get_system
+from vcnode.systems.pendulum import angle_normalize as wrap
 
 HORIZONS = (4, 8, 12, 16)
 CONTEXT = 30
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def prediction_errors(model: Predictor, system, state: np.ndarray, u: np.ndarray) -> dict[int, dict[str, float]]:

@@ -110,7 +110,11 @@ class ControlEvalConfig:
     controller_options: dict = field(default_factory=dict)
 
 
-def success_cadm(theta: np.ndarray, window: int = 100, limit: float = np.pi / 3) -> np.ndarray:
+#: CaDM's region: within π/3 of upright
+CADM_LIMIT = np.pi / 3
+
+
+def success_cadm(theta: np.ndarray, window: int = 100, limit: float = CADM_LIMIT) -> np.ndarray:
     """CaDM's rule: |θ| < π/3 for ``window`` consecutive steps. ``theta (E, T)`` -> bool (E,)."""
     inside = np.abs(theta) < limit
     run = np.zeros(len(theta), dtype=int)

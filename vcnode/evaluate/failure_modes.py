@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from vcnode.evaluate.control import CADM_LIMIT
+
 MODES = ("held", "held_off", "over_the_top", "fell_back", "late", "never_up")
-#: CaDM's region: within π/3 of upright
-REGION = np.pi / 3
+#: CaDM's region (|θ| below this, rad), the one its success rule counts
+REGION = CADM_LIMIT
 
 
 def first_exit_over_the_top(theta: np.ndarray, start_step: int = 0) -> bool | None:
