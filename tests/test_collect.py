@@ -76,6 +76,22 @@ def test_heavy_instances_only_when_asked():
         collect_dataset(small(min_gravity_torque=30.0), progress=False)
 
 
+def test_uniform_parameters_when_asked():
+    from vcnode.mpc.collect import sample_heavy_params
+
+    system = get_system("mujoco-pendulum")
+    normal = sample_heavy_params(system, 2000, np.random.default_rng(0), 4.0)
+    uniform = sample_heavy_params(system, 2000, np.random.default_rng(0), 4.0, "uniform")
+    assert (uniform.prod(axis=1) / 2).min() >= 4.0
+    # the uniform spread reaches the short and long pendulums far more often
+    short = lambda p: np.mean(p[:, 2] < 0.6 * system.nominal[2])
+    assert short(uniform) > 2 * short(normal)
+    ds = collect_dataset(small(episodes=3, chunk=3, params="uniform"), progress=False)
+    assert "--params uniform" in ds.config["command"] and ds.config["params"] == "uniform"
+    with pytest.raises(DatasetError, match="unknown parameter distribution"):
+        collect_dataset(small(params="wide"), progress=False)
+
+
 def test_controller_settings_are_recorded_and_change_the_episodes(collected):
     # the file records the full controller config, so it stays reproducible when defaults change
     assert collected.config["controller"]["sqp_iterations"] >= 1 and "--mpc" not in collected.config["command"]

@@ -1,10 +1,11 @@
-"""Domain randomisation: N(nominal, 0.3 nominal) truncated to [0.4, 1.6] nominal, seeded."""
+"""Domain randomisation: N(nominal, 0.3 nominal) truncated to [0.4, 1.6] nominal, or uniform over
+that interval; seeded."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from vcnode.data.randomize import sample_params, truncated_normal_around
+from vcnode.data.randomize import sample_params, truncated_normal_around, uniform_around
 from vcnode.systems import get_system
 
 
@@ -40,3 +41,28 @@ def test_negative_nominal_and_spiral_uses_its_own_sampler():
     assert np.all(w[:, 1] * w[:, 2] < 0)
     with pytest.raises(ValueError):
         truncated_normal_around(np.ones(2), -1, np.random.default_rng(0))
+
+
+def test_uniform_fills_the_interval_evenly_and_puts_more_at_the_ends():
+    pend = get_system("pendulum")
+    nominal = np.array([10.0, 1.0, 1.0])
+    u = sample_params(pend, 100_000, np.random.default_rng(1), "uniform")
+    assert u.shape == (100_000, 3)
+    assert np.all(u >= 0.4 * nominal) and np.all(u <= 1.6 * nominal)
+    for j in range(3):  # each parameter uniform over [0.4, 1.6] x nominal
+        assert stats.kstest(u[:, j] / nominal[j], stats.uniform(0.4, 1.2).cdf).pvalue > 1e-3
+    n = sample_params(pend, 100_000, np.random.default_rng(1))
+    assert stats.kstest(n[:, 0] / 10.0, stats.uniform(0.4, 1.2).cdf).pvalue < 1e-6
+    ratio = lambda p: p[:, 0] / p[:, 2]  # g/l: how fast the pendulum swings
+    assert np.mean(ratio(u) < 5) > 2 * np.mean(ratio(n) < 5)
+    assert np.mean(ratio(u) > 20) > 2 * np.mean(ratio(n) > 20)
+    assert np.array_equal(u, sample_params(pend, 100_000, np.random.default_rng(1), "uniform"))
+    neg = uniform_around(np.array([-2.0]), 1000, np.random.default_rng(0))
+    assert np.all((neg >= -3.2) & (neg <= -0.8))
+
+
+def test_unknown_distribution_and_own_sampler_refuse_clearly():
+    with pytest.raises(ValueError, match="unknown parameter distribution 'wide'"):
+        sample_params(get_system("pendulum"), 3, np.random.default_rng(0), "wide")
+    with pytest.raises(ValueError, match="its own way"):
+        sample_params(get_system("spiral"), 3, np.random.default_rng(0), "uniform")

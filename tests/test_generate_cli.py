@@ -34,12 +34,25 @@ def test_happy_path_pendulum_and_spiral(tmp_path):
                "--start", "down", "--out", str(again)).returncode == 0
     assert out.read_bytes() == again.read_bytes()
 
+    # --params uniform: other instances, same support, recorded and reproduced by the card's command
+    uni = tmp_path / "u.npz"
+    r = run("pendulum", "--episodes", "200", "--steps", "3", "--seed", "3", "--params", "uniform", "--out", str(uni))
+    assert r.returncode == 0, r.stderr
+    du = load_dataset(uni)
+    assert du.config["params"] == "uniform" and ds.config["params"] == "normal"
+    g = du.params[:, 0]
+    assert g.min() >= 4.0 and g.max() <= 16.0
+    assert np.mean((g < 6.0) | (g > 14.0)) > 0.22  # uniform: 1/3 there; the normal: 14 %
+    from vcnode.train.loop import generate_command
+    assert "--params uniform" in generate_command(dict(path=str(uni), config=du.config))
+    assert "--params" not in generate_command(dict(path=str(out), config=ds.config))
+
     sp = tmp_path / "s.npz"
     r = run("spiral", "--episodes", "12", "--out", str(sp))
     assert r.returncode == 0, r.stderr
     s = load_dataset(sp)
     assert s.x.shape == (12, 400, 2) and s.u.shape == (12, 400, 0) and s.params.shape == (12, 4)
-    assert sorted(os.listdir(tmp_path)) == ["p.npz", "p2.npz", "s.npz"]  # no temporary files left
+    assert sorted(os.listdir(tmp_path)) == ["p.npz", "p2.npz", "s.npz", "u.npz"]  # no temporary files left
 
 
 @pytest.mark.parametrize(
@@ -57,6 +70,9 @@ def test_happy_path_pendulum_and_spiral(tmp_path):
         (["pendulum", "--episodes", "many"], "--episodes must be an integer"),
         (["pendulum", "--seed", "-1"], "seed must be a non-negative integer"),
         (["--no-out"], "give a SYSTEM"),
+        (["pendulum", "--params", "wide"], "unknown parameter distribution"),
+        (["pendulum", "--nominal", "--params", "uniform"], "contradicts"),
+        (["spiral", "--params", "uniform"], "its own way"),
     ],
 )
 def test_bad_arguments_fail_cleanly(tmp_path, args, message):

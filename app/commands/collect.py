@@ -34,6 +34,8 @@ def register(cli: typer.Typer) -> None:
         noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m)."),
         min_gravity_torque: float = typer.Option(
             0.0, help="Only instances with m·g·l/2 at least this (N·m), drawn from the training distribution; 0: all."),
+        params: str = typer.Option("normal", "--params", help="Spread of g, m, l over 0.4-1.6 x nominal: normal "
+                                   "(the training distribution) or uniform."),
         mpc: list[str] = mpc_option(),
         workers: int = typer.Option(2, help="Worker processes."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -57,7 +59,7 @@ def register(cli: typer.Typer) -> None:
         try:
             path = check_writable(out)
             cfg = CollectConfig(model=model, policy=policy, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
-                                noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque, mpc=settings,
+                                noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque, params=params, mpc=settings,
                                 workers=workers)
             ds = collect_dataset(cfg, out=out, progress=progress)
             save_dataset(ds, path)

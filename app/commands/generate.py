@@ -27,6 +27,8 @@ def register(cli: typer.Typer) -> None:
         actions: str = typer.Option("perlin", help="Excitation: perlin, uniform or mixed."),
         start: str = typer.Option("default", help="Start-state mode of the system (pendulum: gym, down)."),
         nominal: bool = typer.Option(False, "--nominal", help="Use the nominal parameters (no randomisation)."),
+        params: str = typer.Option("normal", "--params", help="Spread of the randomised g, m, l over 0.4-1.6 x nominal: "
+                                   "normal (the paper's truncated normal, 30 % std) or uniform."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     ) -> None:
         """Generate a dataset of randomised system instances driven by exciting actions."""
@@ -57,7 +59,7 @@ def register(cli: typer.Typer) -> None:
                 system=system,
                 episodes=integer("episodes", episodes, defaults[0]),
                 steps=integer("steps", steps, defaults[1]),
-                seed=integer("seed", seed, 0), actions=actions, start=start, randomize=not nominal,
+                seed=integer("seed", seed, 0), actions=actions, start=start, randomize=not nominal, params=params,
             )
             ds = generate_dataset(config, progress=progress and config.episodes * config.steps >= 200_000)
             save_dataset(ds, path)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from vcnode.data.excitation import ACTION_KINDS, make_actions
-from vcnode.data.randomize import sample_params
+from vcnode.data.randomize import DISTRIBUTIONS, sample_params
 from vcnode.systems import get_system
 from vcnode.systems.base import System
 
@@ -66,6 +66,9 @@ class GenerateConfig:
     chunk_episodes: int = 2000
     #: randomise parameters (False: every episode uses the nominal parameters)
     randomize: bool = True
+    #: how randomised parameters are spread over 0.4-1.6 x nominal: ``normal`` (the paper's
+    #: truncated normal) or ``uniform`` (see :mod:`vcnode.data.randomize`)
+    params: str = "normal"
 
     def validate(self) -> None:
         """Raise :class:`DatasetError` for a config that cannot be generated."""
@@ -77,6 +80,10 @@ class GenerateConfig:
             raise DatasetError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.actions not in ACTION_KINDS:
             raise DatasetError(f"unknown action kind {self.actions!r}; choose one of {', '.join(ACTION_KINDS)}")
+        if self.params not in DISTRIBUTIONS:
+            raise DatasetError(f"unknown parameter distribution {self.params!r}; choose one of {', '.join(DISTRIBUTIONS)}")
+        if not self.randomize and self.params != "normal":
+            raise DatasetError(f"nominal parameters are not randomised; parameter distribution {self.params!r} contradicts that")
 
 
 @dataclass
@@ -132,6 +139,7 @@ def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
     system = _resolve_system(config.system)
     try:
         _initial_state(system, np.random.default_rng(0), 1, config.start)
+        sample_params(system, 0, np.random.default_rng(0), config.params)
     except ValueError as exc:
         raise DatasetError(str(exc)) from None
 
@@ -153,7 +161,7 @@ def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
             hi = min(lo + config.chunk_episodes, E)
             n = hi - lo
             rng = np.random.default_rng(child)
-            p = sample_params(system, n, rng) if config.randomize else system.nominal_params(n)
+            p = sample_params(system, n, rng, config.params) if config.randomize else system.nominal_params(n)
             s = _initial_state(system, rng, n, config.start)
             a = make_actions(config.actions, rng, n, T, system.action_low, system.action_high)
             params[lo:hi] = p

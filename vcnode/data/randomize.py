@@ -3,7 +3,16 @@
 Each parameter is drawn independently from ``N(nominal, (0.3 · nominal)²)`` (the paper's
 "standard deviation of 30 % from the mean values") and redrawn until it lies within
 ``[0.4, 1.6] · nominal`` (a truncated normal by rejection, so no draw is ever negative or
-absurd). Systems whose parameters are not "nominal ± spread" bring their own sampler: any
+absurd). That is ``distribution="normal"``, the default and the paper's.
+
+``distribution="uniform"`` draws each parameter uniformly over the same ``[0.4, 1.6] ·
+nominal``. It puts more instances at the ends of the range. Measured on 200,000 pendulum draws
+(normal against uniform): 7.2 % against 16.7 % of g below 0.6 · nominal; g/l below 5 rad²/s²
+(slow pendulums) 4.6 % against 11.1 %, above 20 (fast ones) 4.5 % against 11.0 %. Training
+data drawn this way covers the slow and fast pendulums that the evaluation's truncated normal
+also draws, where a model trained on the normal alone identifies worst.
+
+Systems whose parameters are not "nominal ± spread" bring their own sampler: any
 system with a ``sample_params(rng, n)`` method (the spiral, whose parameters are a random
 matrix W) is asked for its parameters instead.
 """
@@ -18,6 +27,8 @@ from vcnode.systems.base import System
 REL_STD = 0.3
 #: accepted interval, as multiples of the nominal value
 TRUNCATE = (0.4, 1.6)
+#: how parameters are spread over ``TRUNCATE``: the paper's truncated normal, or uniform
+DISTRIBUTIONS = ("normal", "uniform")
 
 
 def truncated_normal_around(
@@ -45,13 +56,34 @@ def truncated_normal_around(
     return out
 
 
-def sample_params(system: System, n: int, rng: np.random.Generator) -> np.ndarray:
+def uniform_around(nominal: np.ndarray, n: int, rng: np.random.Generator,
+                   bounds: tuple[float, float] = TRUNCATE) -> np.ndarray:
+    """Draw ``n`` parameter vectors, shape (n, P), each entry uniform over
+    ``[bounds[0], bounds[1]] · nominal`` (interval ordered for negative nominals)."""
+    if n < 0:
+        raise ValueError(f"n must be non-negative, got {n}")
+    nominal = np.asarray(nominal, dtype=np.float64).reshape(-1)
+    lo = np.minimum(bounds[0] * nominal, bounds[1] * nominal)
+    hi = np.maximum(bounds[0] * nominal, bounds[1] * nominal)
+    return rng.uniform(lo, hi, size=(n, nominal.size))
+
+
+def sample_params(system: System, n: int, rng: np.random.Generator, distribution: str = "normal") -> np.ndarray:
     """Randomised parameters for ``n`` instances of ``system``, shape (n, P) in the order of
-    ``system.param_names``. Uses the system's own ``sample_params(rng, n)`` when it has one."""
+    ``system.param_names``, spread by ``distribution`` (one of :data:`DISTRIBUTIONS`; see the
+    module docstring). Uses the system's own ``sample_params(rng, n)`` when it has one, which
+    only the default ``"normal"`` may ask for; raises ``ValueError`` otherwise."""
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"unknown parameter distribution {distribution!r}; choose one of {', '.join(DISTRIBUTIONS)}")
     own = getattr(system, "sample_params", None)
     if callable(own):
+        if distribution != "normal":
+            raise ValueError(f"{type(system).__name__} draws its parameters its own way; "
+                             f"distribution {distribution!r} does not apply to it")
         return np.asarray(own(rng, n), dtype=np.float64)
+    if distribution == "uniform":
+        return uniform_around(system.nominal, n, rng)
     return truncated_normal_around(system.nominal, n, rng)
 
 
-__all__ = ["REL_STD", "TRUNCATE", "sample_params", "truncated_normal_around"]
+__all__ = ["DISTRIBUTIONS", "REL_STD", "TRUNCATE", "sample_params", "truncated_normal_around", "uniform_around"]

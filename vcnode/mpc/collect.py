@@ -18,7 +18,8 @@ MPC still uses only the learned model. No ``model`` is needed.
 
 Per episode (``steps`` observations, as the generated files):
 
-- g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution), or,
+- g, m, l from :func:`vcnode.data.randomize.sample_params` (the training distribution, or with
+  ``params="uniform"`` uniform over the same 0.4-1.6 x nominal), or,
   with ``min_gravity_torque`` > 0, from that distribution conditioned on the peak gravity
   torque ``m·g·l/2`` (N·m) being at least that (rejection sampling,
   :func:`sample_heavy_params`): the heavy pendulums, 2.5 to 10 times the torque limit, are where
@@ -77,6 +78,8 @@ class CollectConfig:
     excitation_steps: int = 30
     #: condition the parameters on m·g·l/2 >= this (N·m); 0: the training distribution
     min_gravity_torque: float = 0.0
+    #: spread of g, m, l over 0.4-1.6 x nominal: "normal" (training's) or "uniform"
+    params: str = "normal"
     #: settings of the controlling MPC that differ from the
     #: :class:`~vcnode.mpc.controllers.LatentMPCConfig` defaults (name -> number or string);
     #: the defaults change as the controller improves, so a file records its full controller
@@ -109,6 +112,10 @@ class CollectConfig:
         if not 0.0 <= self.min_gravity_torque <= 10.0:
             raise DatasetError(f"min_gravity_torque must be in [0, 10] N·m (the heaviest instances reach "
                                f"about 20), got {self.min_gravity_torque}")
+        from vcnode.data.randomize import DISTRIBUTIONS
+
+        if self.params not in DISTRIBUTIONS:
+            raise DatasetError(f"unknown parameter distribution {self.params!r}; choose one of {', '.join(DISTRIBUTIONS)}")
         if self.system not in ("pendulum", "mujoco-pendulum"):
             raise DatasetError(f"collection runs the pendulum MPC; system must be pendulum or mujoco-pendulum, "
                                f"got {self.system!r}")
@@ -122,6 +129,8 @@ class CollectConfig:
                  "--start", self.start, "--noise", f"{self.noise_low},{self.noise_high}"]
         if self.min_gravity_torque > 0:
             parts += ["--min-gravity-torque", f"{self.min_gravity_torque:g}"]
+        if self.params != "normal":
+            parts += ["--params", self.params]
         for key, value in sorted(self.mpc.items()):
             parts += ["--mpc", f"{key}={value}"]
         parts += ["--out", out]
@@ -160,15 +169,17 @@ class NoisyController:
         return u, info
 
 
-def sample_heavy_params(system: Any, n: int, rng: np.random.Generator, min_gravity_torque: float) -> np.ndarray:
+def sample_heavy_params(system: Any, n: int, rng: np.random.Generator, min_gravity_torque: float,
+                        distribution: str = "normal") -> np.ndarray:
     """``(n, 3)`` parameters (g, m, l) from :func:`vcnode.data.randomize.sample_params`
-    conditioned on ``m·g·l/2 >= min_gravity_torque`` (N·m), by rejection in batches of n."""
+    (spread by ``distribution``) conditioned on ``m·g·l/2 >= min_gravity_torque`` (N·m), by
+    rejection in batches of n."""
     from vcnode.data.randomize import sample_params
 
     kept: list[np.ndarray] = []
     have = 0
     for _ in range(1000):
-        p = sample_params(system, n, rng)
+        p = sample_params(system, n, rng, distribution)
         p = p[np.prod(p, axis=1) / 2 >= min_gravity_torque]
         kept.append(p)
         have += len(p)
@@ -201,9 +212,9 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(task["seed_seq"])
     system = get_system(cfg.system)
     if cfg.min_gravity_torque > 0:
-        params = sample_heavy_params(system, n, rng, cfg.min_gravity_torque)
+        params = sample_heavy_params(system, n, rng, cfg.min_gravity_torque, cfg.params)
     else:
-        params = sample_params(system, n, rng)
+        params = sample_params(system, n, rng, cfg.params)
     if cfg.start == "mixed":
         down = rng.random(n) < 0.5
         state0 = np.where(down[:, None], system.initial_state(rng, n, "down"), system.initial_state(rng, n, "gym"))

@@ -148,6 +148,8 @@ def generate_command(source: dict[str, Any]) -> str:
              "--start", str(c.get("start"))]
     if c.get("randomize") is False:
         parts.append("--nominal")
+    if c.get("params", "normal") != "normal":
+        parts += ["--params", str(c["params"])]
     parts += ["--out", source["path"]]
     return " ".join(shlex.quote(p) for p in parts)
 
