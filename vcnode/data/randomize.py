@@ -10,7 +10,8 @@ nominal``. It puts more instances at the ends of the range. Measured on 200,000 
 (normal against uniform): 7.2 % against 16.7 % of g below 0.6 · nominal; g/l below 5 rad²/s²
 (slow pendulums) 4.6 % against 11.1 %, above 20 (fast ones) 4.5 % against 11.0 %. Training
 data drawn this way covers the slow and fast pendulums that the evaluation's truncated normal
-also draws, where a model trained on the normal alone identifies worst.
+also draws, where a model trained on the normal alone controls worst. (Fine-tuning the shipped
+pendulum model on such data did not make it control them better; see the README.)
 
 Systems whose parameters are not "nominal ± spread" bring their own sampler: any
 system with a ``sample_params(rng, n)`` method (the spiral, whose parameters are a random
@@ -31,6 +32,11 @@ TRUNCATE = (0.4, 1.6)
 DISTRIBUTIONS = ("normal", "uniform")
 
 
+def _interval(nominal: np.ndarray, bounds: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)``, each (P,): ``bounds · nominal`` ordered, so negative nominals work too."""
+    return np.minimum(bounds[0] * nominal, bounds[1] * nominal), np.maximum(bounds[0] * nominal, bounds[1] * nominal)
+
+
 def truncated_normal_around(
     nominal: np.ndarray,
     n: int,
@@ -44,8 +50,7 @@ def truncated_normal_around(
     if n < 0:
         raise ValueError(f"n must be non-negative, got {n}")
     nominal = np.asarray(nominal, dtype=np.float64).reshape(-1)
-    lo = np.minimum(bounds[0] * nominal, bounds[1] * nominal)
-    hi = np.maximum(bounds[0] * nominal, bounds[1] * nominal)
+    lo, hi = _interval(nominal, bounds)
     std = rel_std * np.abs(nominal)
     out = rng.normal(nominal, std, size=(n, nominal.size))
     bad = (out < lo) | (out > hi)
@@ -63,9 +68,7 @@ def uniform_around(nominal: np.ndarray, n: int, rng: np.random.Generator,
     if n < 0:
         raise ValueError(f"n must be non-negative, got {n}")
     nominal = np.asarray(nominal, dtype=np.float64).reshape(-1)
-    lo = np.minimum(bounds[0] * nominal, bounds[1] * nominal)
-    hi = np.maximum(bounds[0] * nominal, bounds[1] * nominal)
-    return rng.uniform(lo, hi, size=(n, nominal.size))
+    return rng.uniform(*_interval(nominal, bounds), size=(n, nominal.size))
 
 
 def sample_params(system: System, n: int, rng: np.random.Generator, distribution: str = "normal") -> np.ndarray:

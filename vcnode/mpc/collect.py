@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from vcnode.data.generate import Dataset, DatasetError
+from vcnode.data.randomize import DISTRIBUTIONS
 
 STARTS = ("gym", "down", "mixed")
 POLICIES = ("mpc", "ilqr")
@@ -112,8 +113,6 @@ class CollectConfig:
         if not 0.0 <= self.min_gravity_torque <= 10.0:
             raise DatasetError(f"min_gravity_torque must be in [0, 10] N·m (the heaviest instances reach "
                                f"about 20), got {self.min_gravity_torque}")
-        from vcnode.data.randomize import DISTRIBUTIONS
-
         if self.params not in DISTRIBUTIONS:
             raise DatasetError(f"unknown parameter distribution {self.params!r}; choose one of {', '.join(DISTRIBUTIONS)}")
         if self.system not in ("pendulum", "mujoco-pendulum"):
