@@ -38,6 +38,13 @@ def register(cli: typer.Typer) -> None:
         batch_size: Optional[int] = typer.Option(None, help="Windows per step [default: per system]."),
         lr: Optional[float] = typer.Option(None, help="Peak learning rate [default: 1e-3]."),
         latent_dim: Optional[int] = typer.Option(None, help="Latent size nz [default: per system]."),
+        param_weight: Optional[float] = typer.Option(None, "--param-weight", help="VCNODETI: weight of the privileged-"
+                                                     "parameter term (during training only, d must also predict the "
+                                                     "true g, m, l linearly; identification still uses the window "
+                                                     "alone) [default: 0, the paper's ELBO]; allowed with --init-from."),
+        context_lsq: Optional[bool] = typer.Option(None, "--context-lsq/--no-context-lsq", help="VCNODETI: the dynamics "
+                                                   "encoder also reads the window's least-squares fit of its one-step "
+                                                   "changes [default: off, the paper's LSTM alone]; allowed with --init-from."),
         threads: int = typer.Option(1, help="torch threads (1 is fastest on a loaded 2-core machine)."),
         init_from: Optional[str] = typer.Option(None, "--init-from", help="Fine-tune the checkpoint in this directory "
                                                 "(same kind; its normalisation; lr 3e-4 and no teacher forcing unless set)."),
@@ -75,8 +82,16 @@ def register(cli: typer.Typer) -> None:
             fail(f"model {model!r} has no latent size to set; drop --latent-dim")
         overrides = dict(epochs=epochs, steps_per_epoch=steps_per_epoch, minutes=minutes, seed=seed,
                          batch_size=batch_size, lr=lr, threads=threads, keep_every=keep_every)
-        if latent_dim is not None:
-            overrides["model_overrides"] = dict(latent_dim=latent_dim)
+        if param_weight is not None and "param_weight" not in fields:
+            fail(f"model {model!r} has no privileged-parameter term; drop --param-weight")
+        if context_lsq is not None and "context_lsq" not in fields:
+            fail(f"model {model!r} has no window fit to read; drop --context-lsq")
+        if param_weight is not None and param_weight < 0:
+            fail(f"--param-weight must be >= 0, got {param_weight}")
+        model_overrides = dict(latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq)
+        model_overrides = {k: v for k, v in model_overrides.items() if v is not None}
+        if model_overrides:
+            overrides["model_overrides"] = model_overrides
         if init_from is not None:
             if resume:
                 fail("--init-from starts a new run; --resume continues one: give only one of them")

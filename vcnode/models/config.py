@@ -8,7 +8,7 @@ the settings that made it.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -69,6 +69,24 @@ class VCNODETIConfig:
     equilibrium is the same for every instance (the spiral: x = 0); with a free offset the random
     initial heads put each window's equilibrium elsewhere and training settled on a fast decay
     (|λ_d| ≈ 0.7) instead of the rotation. True = the paper's heads (Δ, B, o)."""
+    context_lsq: bool = False
+    """If true, the dynamics encoder also reads the window's closed-form least-squares fit of its
+    one-step changes (:func:`vcnode.models.window_fit.window_fit` of the *clean* observations and
+    controls) through an MLP (2 × 64, ReLU) whose output is added to the posterior's mean and
+    log-variance. Its last layer starts at zero, so switching it on in a fine-tune starts from the
+    same model. False = the paper's dynamics encoder (the LSTM alone)."""
+    param_weight: float = 0.0
+    """Weight of the *privileged-parameter* term (training only; 0 = off, the paper's loss): a linear
+    head reads the sampled embedding d and is scored by its MSE against the window's true physical
+    parameters, normalised as ``(p − param_center) / param_scale``. It makes d carry what the
+    window says about g, m, l (a supervision the simulator gives for free, as in RMA's privileged
+    training); at run time nothing but the window is used. The head exists only when > 0."""
+    param_dim: int = 0
+    """P: number of physical parameters scored by that term (pendulum: g, m, l); 0 when off."""
+    param_center: list[float] = field(default_factory=list)
+    """Subtracted from the raw parameters before scoring (the system's nominal values)."""
+    param_scale: list[float] = field(default_factory=list)
+    """Divides the centred parameters (0.3 · nominal, the randomisation's std)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict of every field."""

@@ -5,6 +5,8 @@ Pipeline (normalised units; N context pairs, H future controls)::
     z_1..z_N      = φ_enc(x_1..x_N)                       MLP dx -> nz (4 × 128, ReLU)
     μ_d, logσ²_d  = BiLSTM((z, u)_1..N)                   2 layers, 32 per direction
                                                           (context_standardize: also std(z)_1..N)
+                    (+ MLP(window_fit(x, u)))             context_lsq: the window's least-squares
+                                                          rates (window_fit.py), 2 × 64
     d             ~ N(μ_d, σ²_d)                          reparameterised; prior N(0, I)
     d             = φ_dynamics(d)                         optional MLP (4 × 128)
     Δ, B, o       = heads(d)                              Δ full or rank one r vᵀ
@@ -33,6 +35,10 @@ from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
 from vcnode.models.layers import MLP, DynamicsEncoder
 from vcnode.models.rollout_loss import latent_rollout_loss
 from vcnode.models.solvers import rollout
+from vcnode.models.window_fit import window_fit, window_fit_dim
+
+#: width and depth of the MLP that reads the window's least-squares fit (``context_lsq``)
+FIT_HIDDEN, FIT_LAYERS = 64, 2
 
 
 def standardize_context(z: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
@@ -69,6 +75,18 @@ class VCNODETI(Model):
         self.phi_dynamics = MLP(c.embed_dim, c.embed_dim, c.hidden, c.hidden_layers) if c.phi_dynamics else nn.Identity()
         self.heads = LatentHeads(c.embed_dim, c.latent_dim, c.action_dim, c.rank_one, c.delta_init_scale,
                                  offset=c.latent_offset)
+        if c.context_lsq:
+            self.fit_net = MLP(window_fit_dim(c.obs_dim, c.action_dim), 2 * c.embed_dim, FIT_HIDDEN, FIT_LAYERS)
+            nn.init.zeros_(self.fit_net[-1].weight)
+            nn.init.zeros_(self.fit_net[-1].bias)
+        if c.param_weight < 0:
+            raise ValueError(f"param_weight must be >= 0, got {c.param_weight}")
+        if c.param_weight > 0:
+            if c.param_dim <= 0 or len(c.param_center) != c.param_dim or len(c.param_scale) != c.param_dim:
+                raise ValueError("param_weight > 0 needs param_dim > 0 and param_center, param_scale of that length")
+            if any(s == 0 for s in c.param_scale):
+                raise ValueError(f"param_scale must be non-zero, got {list(c.param_scale)}")
+            self.param_head = nn.Linear(c.embed_dim, c.param_dim)
 
     # --- parts -----------------------------------------------------------------------------
     def encode(self, x: torch.Tensor) -> torch.Tensor:
@@ -82,12 +100,23 @@ class VCNODETI(Model):
     def posterior(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(d | context): ``(mean (B,E), logvar (B,E))`` from the encoded context."""
         check_window_inputs(x_ctx, u_ctx, self.config.obs_dim, self.config.action_dim)
-        return self._posterior_from_latents(self.encoder(x_ctx), u_ctx)
+        return self._posterior_from_latents(self.encoder(x_ctx), u_ctx, x_ctx)
 
-    def _posterior_from_latents(self, z_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.config.context_standardize:
+    def _posterior_from_latents(
+        self, z_ctx: torch.Tensor, u_ctx: torch.Tensor, x_ctx: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """q(d) from the context latents ``z_ctx (B,N,nz)`` and, with ``context_lsq`` (which needs
+        them), the clean observations ``x_ctx (B,N,dx)`` (through :func:`window_fit`)."""
+        c = self.config
+        if c.context_standardize:
             z_ctx = torch.cat([z_ctx, standardize_context(z_ctx)], dim=-1)
-        return self.dynamics_encoder(torch.cat([z_ctx, u_ctx], dim=-1))
+        mean, logvar = self.dynamics_encoder(torch.cat([z_ctx, u_ctx], dim=-1))
+        if c.context_lsq:
+            if x_ctx is None:
+                raise ValueError("context_lsq: the posterior needs the context observations x_ctx")
+            extra_mean, extra_logvar = self.fit_net(window_fit(x_ctx, u_ctx, c.dt)).chunk(2, dim=-1)
+            mean, logvar = mean + extra_mean, logvar + extra_logvar
+        return mean, logvar
 
     def system(self, d: torch.Tensor) -> LatentSystem:
         """Embedding d (..., E) -> latent system with ``delta (..., nz, nz)``, ``b``, ``o``."""
@@ -129,6 +158,7 @@ class VCNODETI(Model):
         teacher_forcing: float = 0.0,
         generator: torch.Generator | None = None,
         noise_std: float = 0.0,
+        params: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Negative ELBO (per element) on windows ``x (B, T, dx)``, ``u (B, T, du)``, T = N+H+1.
 
@@ -147,6 +177,10 @@ class VCNODETI(Model):
           latents per window (the states' distribution does not depend on t, so this random
           subset costs nothing extra and covers the same states).
         - ``latent``: MSE(predicted z_t, enc(x_t)) over the rolled-out steps.
+        - ``param`` (only with ``param_weight > 0``, which needs ``params (B, P)``, the windows' raw
+          physical parameters): MSE of ``param_head(d)`` against ``(params − param_center) /
+          param_scale``, with the same sampled d the rollout uses (so d must be precise where
+          the head reads it); added as ``param_weight·param``.
         - ``loss = recon + beta·kl + autoencoder_weight·autoencoder + latent_weight·latent``.
 
         The rollout terms are :func:`vcnode.models.rollout_loss.latent_rollout_loss` (shared with
@@ -156,11 +190,31 @@ class VCNODETI(Model):
         n, total = c.context_len, c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
         z_true = self.encoder(add_input_noise(x, noise_std, generator))  # (B, T, nz)
-        mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n])
+        mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n], x[:, :n])
         d = sample_embedding(mean, logvar, 1, generator)[0]
         disc = zoh_discretise(self.system(d))
         terms = latent_rollout_loss(disc, z_true, x, u, self.decoder, n, teacher_forcing, generator)
         recon, autoencoder, latent = terms["recon"], terms["autoencoder"], terms["latent"]
         kl = standard_normal_kl(mean, logvar)
         loss = recon + c.beta * kl + c.autoencoder_weight * autoencoder + c.latent_weight * latent
-        return dict(loss=loss, recon=recon, kl=kl, autoencoder=autoencoder, latent=latent)
+        out = dict(loss=loss, recon=recon, kl=kl, autoencoder=autoencoder, latent=latent)
+        if c.param_weight > 0:
+            out["param"] = self.param_error(d, params)
+            out["loss"] = loss + c.param_weight * out["param"]
+        return out
+
+    @property
+    def trains_on_params(self) -> bool:
+        """True when ``training_loss`` needs the windows' true parameters (``param_weight > 0``)."""
+        return self.config.param_weight > 0
+
+    def param_error(self, d: torch.Tensor, params: torch.Tensor | None) -> torch.Tensor:
+        """MSE of ``param_head(d (B, E))`` against the normalised raw ``params (B, P)``."""
+        c = self.config
+        if params is None:
+            raise ValueError("param_weight > 0: training_loss needs params (B, P), the windows' true parameters")
+        if params.ndim != 2 or params.shape != (d.shape[0], c.param_dim):
+            raise ValueError(f"params must be ({d.shape[0]}, {c.param_dim}); got {tuple(params.shape)}")
+        center = torch.as_tensor(c.param_center, dtype=d.dtype)
+        scale = torch.as_tensor(c.param_scale, dtype=d.dtype)
+        return ((self.param_head(d) - (params.to(d.dtype) - center) / scale) ** 2).mean()

@@ -111,6 +111,56 @@ def needs_params(model: Model) -> bool:
     return bool(getattr(model, "needs_params", False))
 
 
+def trains_on_params(model: Model) -> bool:
+    """True for models whose *training loss* needs the true parameters: the oracle, and VCNODETI
+    with its privileged-parameter term (``param_weight > 0``; it identifies from the window alone)."""
+    return needs_params(model) or bool(getattr(model, "trains_on_params", False))
+
+
+def param_normalisation(system: str, p_train: torch.Tensor) -> dict[str, Any]:
+    """``param_dim``, ``param_center``, ``param_scale`` of a system's parameters: its nominal ± 30 %
+    (the data's mean and std where a nominal is 0)."""
+    from vcnode.systems import get_system
+
+    nominal = np.asarray(get_system(system).nominal, dtype=np.float64)
+    p = p_train.double().numpy()
+    center = np.where(nominal != 0, nominal, p.mean(0))
+    scale = np.where(nominal != 0, 0.3 * np.abs(nominal), p.std(0) + 1e-6)
+    return dict(param_dim=int(p.shape[1]), param_center=center.tolist(), param_scale=scale.tolist())
+
+
+#: model settings a fine-tune (``--init-from``) may change: each only adds a part that starts
+#: neutral (a loss term's head, or an input path whose last layer is zero), so the result starts
+#: as the checkpoint's model
+FINE_TUNE_OPTIONS = ("param_weight", "context_lsq")
+
+
+def with_fine_tune_options(model: Model, options: dict[str, Any], data: TrainData) -> Model:
+    """``model`` (a loaded checkpoint) with ``options`` (keys of :data:`FINE_TUNE_OPTIONS`) set:
+    the same weights plus fresh parts where the checkpoint had none. Switching ``context_lsq``
+    off again would drop trained weights, so it is refused."""
+    import dataclasses
+
+    cfg = model.config
+    fields = {f.name for f in dataclasses.fields(cfg)}
+    changes = {k: v for k, v in options.items() if k in FINE_TUNE_OPTIONS and getattr(cfg, k, None) != v}
+    missing_fields = sorted(set(changes) - fields)
+    if missing_fields:
+        raise TrainError(f"model kind {model.kind!r} has no setting {missing_fields[0]!r}")
+    if not changes:
+        return model
+    if cfg.context_lsq and changes.get("context_lsq") is False:
+        raise TrainError("--init-from: this checkpoint reads the window's fit (context_lsq); it cannot be switched off")
+    if changes.get("param_weight", 0) > 0 and not cfg.param_dim:
+        changes.update(param_normalisation(data.system, data.p_train))
+    new = type(model)(dataclasses.replace(cfg, **changes))
+    missing, unexpected = new.load_state_dict(model.state_dict(), strict=False)
+    added = ("param_head.", "fit_net.")
+    if unexpected or any(not k.startswith(added) for k in missing):
+        raise TrainError(f"cannot apply {sorted(changes)} to this checkpoint (missing {missing}, unexpected {unexpected})")
+    return new
+
+
 def build_model(config: TrainConfig, data: TrainData) -> Model:
     """The model of ``config.model`` sized for ``data``. ``model_overrides`` set the fields the
     kind's config has (others, e.g. ``latent_dim`` for ``cnode``, do not apply and are skipped).
@@ -122,14 +172,9 @@ def build_model(config: TrainConfig, data: TrainData) -> Model:
     fields = {f.name for f in dataclasses.fields(config_cls)}
     values: dict[str, Any] = dict(obs_dim=data.obs_dim, action_dim=data.action_dim, dt=data.dt,
                                   context_len=CONTEXT, horizon=HORIZON)
-    if "param_center" in fields:
-        from vcnode.systems import get_system
-
-        nominal = np.asarray(get_system(data.system).nominal, dtype=np.float64)
-        p = data.p_train.double().numpy()
-        center = np.where(nominal != 0, nominal, p.mean(0))
-        scale = np.where(nominal != 0, 0.3 * np.abs(nominal), p.std(0) + 1e-6)
-        values.update(param_dim=int(p.shape[1]), param_center=center.tolist(), param_scale=scale.tolist())
+    if "param_center" in fields and (config_cls.__name__ == "OracleConfig"
+                                     or config.model_overrides.get("param_weight", 0) > 0):
+        values.update(param_normalisation(data.system, data.p_train))
     values.update(config.model_overrides)
     try:
         return model_cls(config_cls(**{k: v for k, v in values.items() if k in fields}))
@@ -169,7 +214,8 @@ def validate(model: Model, x: torch.Tensor, u: torch.Tensor, seed: int, params: 
     for lo in range(0, x.shape[0], chunk):
         xb, ub = x[lo:lo + chunk], u[lo:lo + chunk]
         kw = dict(params=params[lo:lo + chunk]) if needs_params(model) else {}
-        out = model.training_loss(xb, ub, teacher_forcing=0.0, generator=gen, noise_std=0.0, **kw)
+        loss_kw = dict(params=params[lo:lo + chunk]) if trains_on_params(model) else {}
+        out = model.training_loss(xb, ub, teacher_forcing=0.0, generator=gen, noise_std=0.0, **loss_kw)
         for key, value in out.items():
             sums[key] = sums.get(key, 0.0) + float(value) * xb.shape[0]
         pred = model.predict(xb[:, :CONTEXT], ub[:, :CONTEXT], xb[:, CONTEXT], ub[:, CONTEXT:CONTEXT + HORIZON],
@@ -315,6 +361,7 @@ def train(
         state = TrainState.from_dict(saved["state"])
     elif base is not None:
         model = base[0]
+        model = with_fine_tune_options(model, config.model_overrides, data)
         state = TrainState()
     else:
         model = build_model(config, data)
@@ -380,7 +427,7 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = lr
             xb, ub, inst = sample_windows(data.x_train, data.u_train, config.batch_size, batch_gen)
-            kw = dict(params=data.p_train[inst]) if needs_params(model) else {}
+            kw = dict(params=data.p_train[inst]) if trains_on_params(model) else {}
             out_terms = model.training_loss(xb, ub, teacher_forcing=tf, generator=loss_gen,
                                             noise_std=config.noise_std, **kw)
             loss = out_terms["loss"]
@@ -426,5 +473,5 @@ def train(
     return TrainResult(best_dir, last_dir, state, stopped_by)
 
 
-__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "kept_name", "learning_rate", "needs_params",
+__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "kept_name", "learning_rate", "needs_params", "trains_on_params", "with_fine_tune_options", "FINE_TUNE_OPTIONS",
            "progress", "resolve_kind", "teacher_forcing", "train", "validate"]
