@@ -149,7 +149,7 @@ def with_fine_tune_options(model: Model, options: dict[str, Any], data: TrainDat
         raise TrainError(f"model kind {model.kind!r} has no setting {missing_fields[0]!r}")
     if not changes:
         return model
-    if cfg.context_lsq and changes.get("context_lsq") is False:
+    if getattr(cfg, "context_lsq", False) and changes.get("context_lsq") is False:
         raise TrainError("--init-from: this checkpoint reads the window's fit (context_lsq); it cannot be switched off")
     if changes.get("param_weight", 0) > 0 and not cfg.param_dim:
         changes.update(param_normalisation(data.system, data.p_train))
@@ -164,15 +164,15 @@ def with_fine_tune_options(model: Model, options: dict[str, Any], data: TrainDat
 def build_model(config: TrainConfig, data: TrainData) -> Model:
     """The model of ``config.model`` sized for ``data``. ``model_overrides`` set the fields the
     kind's config has (others, e.g. ``latent_dim`` for ``cnode``, do not apply and are skipped).
-    The oracle's parameter normalisation is the system's nominal ± 30 % (data mean/std where a
-    nominal is 0)."""
+    The parameter normalisation of the oracle and of VCNODETI's parameter term is
+    :func:`param_normalisation` (the system's nominal ± 30 %)."""
     import dataclasses
 
     config_cls, model_cls = MODEL_KINDS[resolve_kind(config.model)]
     fields = {f.name for f in dataclasses.fields(config_cls)}
     values: dict[str, Any] = dict(obs_dim=data.obs_dim, action_dim=data.action_dim, dt=data.dt,
                                   context_len=CONTEXT, horizon=HORIZON)
-    if "param_center" in fields and (config_cls.__name__ == "OracleConfig"
+    if "param_center" in fields and (getattr(model_cls, "needs_params", False)
                                      or config.model_overrides.get("param_weight", 0) > 0):
         values.update(param_normalisation(data.system, data.p_train))
     values.update(config.model_overrides)
