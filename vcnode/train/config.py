@@ -81,8 +81,8 @@ class TrainConfig:
     init_from: str | None = None
     """Fine-tune: start from the weights of this checkpoint directory (same model kind) and
     normalise the data with *its* statistics, so the result stays interchangeable with it
-    (``model_overrides`` are then ignored, the architecture being the checkpoint's, except the
-    loss setting ``param_weight``). None = a fresh model."""
+    (``model_overrides`` are then ignored, the architecture being the checkpoint's, except
+    ``loop.FINE_TUNE_OPTIONS``, which only add parts that start neutral). None = a fresh model."""
 
     @property
     def total_steps(self) -> int:

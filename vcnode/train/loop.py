@@ -360,8 +360,7 @@ def train(
             raise TrainError(f"{last_dir} holds a {type(model).__name__}, not {config.model!r}")
         state = TrainState.from_dict(saved["state"])
     elif base is not None:
-        model = base[0]
-        model = with_fine_tune_options(model, config.model_overrides, data)
+        model = with_fine_tune_options(base[0], config.model_overrides, data)
         state = TrainState()
     else:
         model = build_model(config, data)
@@ -473,5 +472,6 @@ def train(
     return TrainResult(best_dir, last_dir, state, stopped_by)
 
 
-__all__ = ["TrainError", "TrainResult", "build_model", "generate_command", "kept_name", "learning_rate", "needs_params", "trains_on_params", "with_fine_tune_options", "FINE_TUNE_OPTIONS",
-           "progress", "resolve_kind", "teacher_forcing", "train", "validate"]
+__all__ = ["FINE_TUNE_OPTIONS", "TrainError", "TrainResult", "build_model", "generate_command", "kept_name",
+           "learning_rate", "needs_params", "param_normalisation", "progress", "resolve_kind", "teacher_forcing",
+           "train", "trains_on_params", "validate", "with_fine_tune_options"]
