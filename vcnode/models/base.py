@@ -179,3 +179,16 @@ def add_input_noise(x: torch.Tensor, noise_std: float, generator: torch.Generato
 def standard_normal_kl(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mean, e^logvar) ‖ N(0, I)) for ``(B, E)`` posteriors: summed over E, mean over B (nats)."""
     return (0.5 * (mean**2 + logvar.exp() - 1.0 - logvar)).sum(-1).mean()
+
+
+def check_param_normalisation(param_dim: int, center: list[float], scale: list[float]) -> None:
+    """Raise ``ValueError`` unless ``center`` and ``scale`` (the raw parameters' normalisation
+    ``(p − center) / scale``) are both empty or both of length ``param_dim``, with no zero scale."""
+    for name, values in (("param_center", center), ("param_scale", scale)):
+        if values and len(values) != param_dim:
+            raise ValueError(f"{name} has {len(values)} entries; param_dim is {param_dim}")
+    if bool(center) != bool(scale):
+        raise ValueError("give both param_center and param_scale, or neither")
+    if any(s == 0 for s in scale):
+        raise ValueError(f"param_scale must be non-zero, got {list(scale)}")
+

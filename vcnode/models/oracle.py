@@ -31,8 +31,8 @@ from typing import ClassVar
 import torch
 
 from vcnode.models.base import (
-    Identification, Model, SavedConfig, add_input_noise, check_future_inputs, check_window, check_window_inputs,
-    identification_of,
+    Identification, Model, SavedConfig, add_input_noise, check_future_inputs, check_param_normalisation, check_window,
+    check_window_inputs, identification_of,
 )
 from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
 from vcnode.models.layers import MLP
@@ -93,14 +93,7 @@ class Oracle(Model):
     def __init__(self, config: OracleConfig) -> None:
         super().__init__()
         c = config
-        for name in ("param_center", "param_scale"):
-            values = list(getattr(c, name))
-            if values and len(values) != c.param_dim:
-                raise ValueError(f"{name} has {len(values)} entries; param_dim is {c.param_dim}")
-        if bool(c.param_center) != bool(c.param_scale):
-            raise ValueError("give both param_center and param_scale, or neither")
-        if any(s == 0 for s in c.param_scale):
-            raise ValueError(f"param_scale must be non-zero, got {list(c.param_scale)}")
+        check_param_normalisation(c.param_dim, list(c.param_center), list(c.param_scale))
         self.config = c
         self.encoder = MLP(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
         self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)

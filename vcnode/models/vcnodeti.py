@@ -27,8 +27,8 @@ import torch
 from torch import nn
 
 from vcnode.models.base import (
-    Identification, Model, add_input_noise, check_future_inputs, check_window, check_window_inputs,
-    identification_of, sample_embedding, standard_normal_kl,
+    Identification, Model, add_input_noise, check_future_inputs, check_param_normalisation, check_window,
+    check_window_inputs, identification_of, sample_embedding, standard_normal_kl,
 )
 from vcnode.models.config import VCNODETIConfig
 from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
@@ -82,10 +82,9 @@ class VCNODETI(Model):
         if c.param_weight < 0:
             raise ValueError(f"param_weight must be >= 0, got {c.param_weight}")
         if c.param_weight > 0:
-            if c.param_dim <= 0 or len(c.param_center) != c.param_dim or len(c.param_scale) != c.param_dim:
+            if c.param_dim <= 0 or not c.param_center:
                 raise ValueError("param_weight > 0 needs param_dim > 0 and param_center, param_scale of that length")
-            if any(s == 0 for s in c.param_scale):
-                raise ValueError(f"param_scale must be non-zero, got {list(c.param_scale)}")
+            check_param_normalisation(c.param_dim, list(c.param_center), list(c.param_scale))
             self.param_head = nn.Linear(c.embed_dim, c.param_dim)
 
     # --- parts -----------------------------------------------------------------------------
