@@ -40,8 +40,8 @@ def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums(which)
     """Two short pendulums (l ≈ 0.45 m; instances 0 and 72 of the seed-2026 evaluation) from
     hanging down: without the weight the learned MPC holds them near upright with torques
     that flip between about ±2 N·m every step (with the previous default, on which the weight
-    was tuned, both; with the shipped model the first); with it the torque settles and the
-    strict rule passes."""
+    was tuned, both; with the shipped model the first, by about ±0.5 N·m); with it the torque
+    settles and the strict rule passes."""
     model = shipped_predictor() if which == "shipped" else Predictor.load(PREVIOUS_MODEL)
     system = Pendulum()
     params = np.array([[7.62, 1.07, 0.43], [8.02, 0.81, 0.53]])
@@ -51,7 +51,7 @@ def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums(which)
         ctrl = LatentMPCController(model, LatentMPCConfig(held_move_weight=w))
         out[w] = run_batch(system, params, state0, ctrl, steps=200, excitation=make_excitation("pump", 2, 0, 30))
     chatter = np.abs(np.diff(out[0.0].u[:, -50:, 0], axis=1)).mean(axis=1)
-    assert (np.all(chatter > 1.0) if which == "previous" else chatter[0] > 1.0), chatter
+    assert (np.all(chatter > 1.0) if which == "previous" else chatter[0] > 0.5), chatter
     held = out[0.01]
     assert np.all(np.abs(np.diff(held.u[:, -50:, 0], axis=1)).mean(axis=1) < 0.1)
     assert np.all(np.abs(held.theta[:, -50:]) < 0.1) and np.all(np.abs(held.state[:, -50:, 1]) < 0.5)

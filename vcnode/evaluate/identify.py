@@ -208,26 +208,37 @@ def rmse_report(pred_n: np.ndarray, target_n: np.ndarray, features: list[str]) -
 
 def measure_latency(runner: _Runner, x: np.ndarray, u: np.ndarray, p: np.ndarray,
                     solvers: Sequence[str] = SOLVERS, batches: Sequence[int] = LATENCY_BATCHES,
-                    repeats: int = 15) -> dict[str, dict[str, float | None]]:
-    """Best-of-``repeats`` milliseconds of :meth:`_Runner.identify_predict` per solver and batch."""
+                    repeats: int = 15, windows: int = 8) -> dict[str, dict[str, float | None]]:
+    """Milliseconds of :meth:`_Runner.identify_predict` per solver and batch.
+
+    A batch of ``b > 1`` windows is timed as the best of ``repeats`` calls (``max(3, repeats // 3)``
+    above 16 windows). Batch 1 is timed on each of the first ``windows`` windows, best of
+    ``max(3, repeats // 3)`` calls each, and their median is reported: the adaptive ``dopri5``'s
+    cost depends on the window (one stiff identified system can take ten times the steps of the
+    next), so a single window misleads.
+    """
     out: dict[str, dict[str, float | None]] = {}
     for solver in solvers:
         out[solver] = {}
         for b in batches:
-            idx = np.arange(b) % len(x)
-            xt, ut, kw = runner.tensors(x[idx], u[idx], p[idx])
+            starts = range(min(windows, len(x))) if b == 1 else range(1)
+            n = repeats if 1 < b <= 16 else max(3, repeats // 3)
+            best = []
             try:
-                runner.identify_predict(xt, ut, kw, solver)  # warm-up
+                for s in starts:
+                    idx = (s + np.arange(b)) % len(x)
+                    xt, ut, kw = runner.tensors(x[idx], u[idx], p[idx])
+                    runner.identify_predict(xt, ut, kw, solver)  # warm-up
+                    times = []
+                    for _ in range(n):
+                        t0 = time.perf_counter()
+                        runner.identify_predict(xt, ut, kw, solver)
+                        times.append(time.perf_counter() - t0)
+                    best.append(min(times))
             except (ValueError, NotImplementedError, KeyError, RuntimeError):
                 out[solver][f"batch_{b}"] = None
                 continue
-            times = []
-            n = repeats if b <= 16 else max(3, repeats // 3)
-            for _ in range(n):
-                t0 = time.perf_counter()
-                runner.identify_predict(xt, ut, kw, solver)
-                times.append(time.perf_counter() - t0)
-            out[solver][f"batch_{b}"] = round(1000.0 * min(times), 3)
+            out[solver][f"batch_{b}"] = round(1000.0 * float(np.median(best)), 3)
     return out
 
 
