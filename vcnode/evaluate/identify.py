@@ -29,7 +29,7 @@ JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints i
 - ``rmse``: ``{name: float}`` for every model evaluated (the main one first) and ``"hold"``
 - ``models``: ``{name: {"path", "kind", "rmse", "rmse_per_feature": {feature: float},
   "rmse_per_step": [30 floats], "latency_ms": {solver: {"batch_1": ms, "batch_256": ms}}}}``;
-  a latency is ``null`` where a model does not support a solver
+  a latency is ``null`` where a model does not support a solver (how each is timed: :func:`measure_latency`)
 - ``hold_rmse`` (float), ``threads`` (int), ``torch`` (str), ``wall_time_s`` (float)
 - ``rrd`` (str or null): the Rerun recording written (``rrd=``): the RMSE tables and, for the
   first ``rrd_windows`` windows, truth and every model's prediction per feature (paths in
