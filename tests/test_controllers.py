@@ -176,7 +176,7 @@ class _Hold:
 def test_round_trip_target_makes_the_lifted_cost_of_the_current_state_its_task_cost():
     """With the state's own autoencoder round-trip error as the zero of the residual, the
     Gauss–Newton cost at ``encode(x)`` is exactly ``θ² + w θ̇²`` of the observed x (the
-    shipped decoder reads states near upright off by a few thousandths of a radian, so the
+    shipped decoder reads states near upright off by up to a few hundredths of a radian, so the
     global target alone is not), and per-instance targets equal one call per instance."""
     from vcnode.mpc.cost import gauss_newton_factors, round_trip_target
 
@@ -185,7 +185,7 @@ def test_round_trip_target_makes_the_lifted_cost_of_the_current_state_its_task_c
     w = np.array([0.0, 0.2, -0.3, 0.0, 0.5])
     obs = np.stack([np.cos(th), np.sin(th), w], axis=1)
     target = round_trip_target(model, obs)
-    assert target.shape == (5, 2) and np.abs(target[1, 0]) > 2e-3  # the shipped decoder's error at -0.07 rad (0.0056)
+    assert target.shape == (5, 2) and np.abs(target[1, 0]) > 2e-3  # the shipped decoder's error at -0.07 rad (0.022)
     z_bar = model.encode(obs)[:, None].astype(np.float64)  # (E, K=1, nz)
     J, rho, z_t = gauss_newton_factors(model, z_bar, ridge=0.0, speed_weight=0.035, target=target)
     # the linearised residual at z̄ is r̄ = J (z̄ - z_t), so its cost is ‖J (z̄ - z_t)‖²
