@@ -6,8 +6,9 @@ The swing-up depends on the 30-step excitation the model identifies from. With t
 model (on-policy fine-tuned) and the controller's defaults a nominal pendulum hanging down was
 swung up and held (strict rule) after all 12 excitation seeds 0–11; the previous model did
 so after 5 (7 with today's offset-free correction) (measured 2026-12-13); with the planned
-speed weight 0.035 and three SQP iterations still all 12 (2026-12-14). The single-episode tests use seed 1; the batch
-test asserts at least 10 of the 12 seeds succeed. These tests keep the Perlin excitation;
+speed weight 0.035 and three SQP iterations still all 12 (2026-12-14). The single-episode test on
+mujoco-pendulum uses seed 1, the Gymnasium one seeds 0–5 (at least 5 held); the batch test
+asserts at least 10 of the 12 seeds succeed. These tests keep the Perlin excitation;
 ``test_mpc_excitation.py`` runs the default energy pumping."""
 
 import gymnasium as gym
@@ -80,10 +81,16 @@ def test_learned_mpc_swings_up_and_holds_on_mujoco_pendulum(learned):
 
 
 def test_learned_mpc_swings_up_and_holds_on_gymnasium_pendulum_v1(learned):
+    """Through Gymnasium's own ``reset``/``step`` (float32 observations): a nominal pendulum
+    after each of 6 excitation seeds. A rate, not one episode: near upright the closed loop
+    can settle either still or into a slow ±0.15 rad cycle, and which one a single episode
+    ends in can turn on the last bits of the arithmetic (it did between two CPUs)."""
     env = gym.make("Pendulum-v1")
-    ep = run_env_episode(env, NOMINAL[0], DOWN[0], learned, steps=200, excitation=excitation_actions(SWING_SEED, 1)[0])
+    eps = [run_env_episode(env, NOMINAL[0], DOWN[0], learned, steps=200, excitation=excitation_actions(s, 1)[0])
+           for s in range(6)]
     env.close()
-    assert _strict(ep), f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
+    ok = [_strict(ep) for ep in eps]
+    assert sum(ok) >= 5, [f"{np.abs(ep.theta[0, -50:]).max():.3f}" for ep in eps]
 
 
 def test_learned_mpc_swing_up_rate_over_excitation_seeds(learned):

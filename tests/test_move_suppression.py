@@ -1,6 +1,7 @@
-"""Move suppression near upright (``LatentMPCConfig.held_move_weight``): its QP terms are the
-cost they claim to be, and in closed loop it turns the period-two ±2 N·m chatter of short,
-light pendulums into a still hold."""
+"""Move suppression near upright (``LatentMPCConfig.held_move_weight``, off by default since
+the fifth-stage model): its QP terms are the cost they claim to be, and in closed loop it turns
+the period-two ±2 N·m chatter of short, light pendulums under the model it was tuned on
+(``ft1``) into a still hold; the shipped model holds them without it."""
 
 import numpy as np
 import pytest
@@ -35,36 +36,52 @@ def test_move_terms_are_the_move_cost_in_the_qp_form():
     assert np.all(np.linalg.eigvalsh(dP) >= -1e-12)  # convex: the QP stays convex
 
 
-@pytest.mark.parametrize("which", ["previous", "shipped"])
-def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums(which):
-    """Two short pendulums (l ≈ 0.45 m; instances 0 and 72 of the seed-2026 evaluation) from
-    hanging down: without the weight the learned MPC holds them near upright with torques
-    that flip between about ±2 N·m every step (with the previous default, on which the weight
-    was tuned, both; with the shipped model the first, by about ±0.5 N·m); with it the torque
-    settles and the strict rule passes."""
-    model = shipped_predictor() if which == "shipped" else Predictor.load(PREVIOUS_MODEL)
+#: two short pendulums (l ≈ 0.45 m; instances 0 and 72 of the seed-2026 evaluation)
+SHORT_LIGHT = np.array([[7.62, 1.07, 0.43], [8.02, 0.81, 0.53]])
+
+
+def _from_hanging_down(model, cfg, params=SHORT_LIGHT):
     system = Pendulum()
-    params = np.array([[7.62, 1.07, 0.43], [8.02, 0.81, 0.53]])
-    state0 = system.initial_state(np.random.default_rng(0), 2, "down")
-    out = {}
-    for w in (0.0, 0.01):
-        ctrl = LatentMPCController(model, LatentMPCConfig(held_move_weight=w))
-        out[w] = run_batch(system, params, state0, ctrl, steps=200, excitation=make_excitation("pump", 2, 0, 30))
-    chatter = np.abs(np.diff(out[0.0].u[:, -50:, 0], axis=1)).mean(axis=1)
-    assert (np.all(chatter > 1.0) if which == "previous" else chatter[0] > 0.5), chatter
-    held = out[0.01]
-    assert np.all(np.abs(np.diff(held.u[:, -50:, 0], axis=1)).mean(axis=1) < 0.1)
+    state0 = system.initial_state(np.random.default_rng(0), len(params), "down")
+    return run_batch(system, params, state0, LatentMPCController(model, cfg), steps=200,
+                     excitation=make_excitation("pump", len(params), 0, 30))
+
+
+def _chatter(ep):
+    """Mean |u_k - u_{k-1}| (N·m) over the last 50 steps, per instance."""
+    return np.abs(np.diff(ep.u[:, -50:, 0], axis=1)).mean(axis=1)
+
+
+def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums():
+    """With the model the weight was tuned on (``ft1``) the learned MPC holds the two short
+    pendulums near upright with torques that flip between about ±2 N·m every step; with the
+    suppression (weight 0.01, chatter gate 2 N·m) the torque settles and the strict rule passes."""
+    model = Predictor.load(PREVIOUS_MODEL)
+    free = _from_hanging_down(model, LatentMPCConfig(held_move_weight=0.0))
+    assert np.all(_chatter(free) > 1.0), _chatter(free)
+    held = _from_hanging_down(model, LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0))
+    assert np.all(_chatter(held) < 0.1), _chatter(held)
     assert np.all(np.abs(held.theta[:, -50:]) < 0.1) and np.all(np.abs(held.state[:, -50:, 1]) < 0.5)
+
+
+def test_the_shipped_default_holds_short_light_pendulums_without_suppression():
+    """The shipped model (fifth stage) does not chatter like ``ft1``: with the default
+    controller (no move suppression) the two short pendulums are held by the strict rule with
+    a small torque ripple, not the ±2 N·m flip (see the README: with this model the
+    suppression held such pendulums off upright instead)."""
+    assert LatentMPCConfig().held_move_weight == 0.0
+    ep = _from_hanging_down(shipped_predictor(), LatentMPCConfig())
+    assert np.all(_chatter(ep) < 1.0), _chatter(ep)
+    assert np.all(np.abs(ep.theta[:, -50:]) < 0.1) and np.all(np.abs(ep.state[:, -50:, 1]) < 0.5)
 
 
 def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held():
     """With ``held_move_chatter`` the suppression starts only once the held torque chatters,
     stays on while the instance is held (a gate that let go would let the chatter return),
-    and is off again once it leaves the held region; in closed loop the short pendulum is
-    held still."""
-    model = shipped_predictor()
+    and is off again once it leaves the held region; in closed loop (``ft1``) the short
+    pendulum is held still."""
     cfg = LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0)
-    ctrl = LatentMPCController(model, cfg)
+    ctrl = LatentMPCController(shipped_predictor(), cfg)
     th = np.full(30, 0.02)
     held_obs = np.stack([np.cos(th), np.sin(th), np.zeros(30)], axis=1)[None]  # (1, 30, 3), held near upright
     steady = np.full((1, 30, 1), 0.1)
@@ -81,11 +98,8 @@ def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held():
     swinging[0, -1] = [np.cos(1.0), np.sin(1.0), 2.0]
     ctrl.act_batch(swinging, steady, swinging[:, -1])
     assert not ctrl.suppressing[0]  # left the held region: off
-    # closed loop: the short pendulum of the test above, from hanging down
-    system = Pendulum()
-    ep = run_batch(system, np.array([[7.62, 1.07, 0.43]]), system.initial_state(np.random.default_rng(0), 1, "down"),
-                   LatentMPCController(model, cfg), steps=200, excitation=make_excitation("pump", 1, 0, 30))
-    assert np.abs(np.diff(ep.u[0, -50:, 0])).mean() < 0.1 and np.all(np.abs(ep.theta[0, -50:]) < 0.1)
+    ep = _from_hanging_down(Predictor.load(PREVIOUS_MODEL), cfg, SHORT_LIGHT[:1])
+    assert _chatter(ep)[0] < 0.1 and np.all(np.abs(ep.theta[0, -50:]) < 0.1)
 
 
 def test_held_move_weight_is_checked():

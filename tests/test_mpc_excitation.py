@@ -11,6 +11,7 @@ import torch
 from test_closed_loop import DOWN, NOMINAL, _strict
 from test_controllers import shipped_predictor
 from vcnode.data.randomize import sample_params
+from vcnode.evaluate.control import success_cadm
 from vcnode.mpc.closed_loop import run_batch, run_env_episode
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import (
@@ -112,7 +113,14 @@ def test_learned_mpc_swings_up_after_pumping_on_mujoco_pendulum(learned):
 
 
 def test_learned_mpc_swings_up_after_pumping_on_gymnasium_pendulum_v1(learned):
+    """Through Gymnasium's Pendulum-v1: the nominal pendulum and 7 within ±10 % of it, each
+    pumped and then swung up; all by CaDM's rule, the nominal one and at least 6 more held by
+    the strict one (the others a rate: see
+    ``test_closed_loop.test_learned_mpc_swings_up_and_holds_on_gymnasium_pendulum_v1``)."""
+    params = np.vstack([NOMINAL, NOMINAL * np.random.default_rng(0).uniform(0.9, 1.1, (7, 3))])
     env = gym.make("Pendulum-v1")
-    ep = run_env_episode(env, NOMINAL[0], DOWN[0], learned, steps=200, excitation=EnergyPumpExcitation())
+    eps = [run_env_episode(env, p, DOWN[0], learned, steps=200, excitation=EnergyPumpExcitation()) for p in params]
     env.close()
-    assert _strict(ep), f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
+    assert all(success_cadm(ep.theta)[0] for ep in eps)
+    final = [f"{np.abs(ep.theta[0, -50:]).max():.3f}" for ep in eps]
+    assert _strict(eps[0]) and sum(_strict(ep) for ep in eps) >= 7, final

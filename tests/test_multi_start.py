@@ -77,8 +77,14 @@ def test_further_starts_only_where_allowed_by_the_angle(windows):
                                                           **fixed)).act_batch(xh, uh, obs)
     allowed = obs[:, 0] <= cut
     np.testing.assert_array_equal(below.plan[~allowed], single.plan[~allowed])
-    # the same choice among the same starts (OSQP's warm start differs with the solve order)
-    np.testing.assert_allclose(below.plan[allowed], everywhere.plan[allowed], atol=1e-3)
+    # the same choice among the same starts: OSQP's warm start differs with the solve order,
+    # which moves a plan by a few 1e-3 N·m (and its cost by up to ~1e-4 relative), while plans from
+    # different starts differ by N·m
+    ctrl = LatentMPCController(model, LatentMPCConfig(**fixed))
+    target = np.broadcast_to(ctrl.gn_target, (len(A), 2))
+    cost_below, cost_everywhere = (ctrl.planner.plan_cost(A, B, o, z0, p.plan, target)[allowed] for p in (below, everywhere))
+    np.testing.assert_allclose(cost_below, cost_everywhere, rtol=1e-3)
+    np.testing.assert_allclose(below.plan[allowed], everywhere.plan[allowed], atol=2e-2)
     assert np.any(np.abs(everywhere.plan[~allowed] - single.plan[~allowed]) > 0.1)  # the cut mattered
 
 

@@ -72,7 +72,8 @@ At every control step, for each instance:
    :class:`vcnode.mpc.sqp.SQPPlanner`; with ``sqp_starts="shifted,high,low"`` (multi-start)
    they also run from the constant torques ±2 (``sqp_starts_max_cos=0``: only below horizontal)
    and the plan of least planned cost is applied (measured in the README; not the default).
-   **Move suppression while held** (``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m):
+   **Move suppression while held** (optional since the fifth-stage model, off by default:
+   ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
    upright by a torque flipping between about ±2 N·m every step, a period-two limit cycle
    that fails the strict rule (|θ̇| up to 0.8 rad/s). Once an instance in the offset
@@ -82,7 +83,11 @@ At every control step, for each instance:
    from 87.2 to 89.4 % (gym) and 84.9 to 86.8 % (down), the light pendulums' from 91 to 96 %,
    CaDM unchanged (87.5 to 87.3 %, 84.7 to 84.7 %). Suppressed wherever held (no chatter
    gate) the heavy pendulums fell instead (development set, gym starts: 0.77 CaDM against
-   0.91);
+   0.91). The fifth-stage model barely chatters, and with it the suppression, switched on
+   during the catch and latched, held pendulums still but off upright (|θ| ≈ 0.15 rad): on
+   1000 development instances (seed 404) turning it off took the strict success from 0.931
+   to 0.954 (gym) and 0.926 to 0.949 (down), CaDM 0.963 to 0.960 and 0.930 to 0.927; a lower
+   gate (1 or 0.5 N·m) made it worse (strict 0.925, 0.890 from gym);
 4. apply the first control. A failed step (identification error, non-finite model, solver
    status other than solved) applies the QP's safe action (previous plan shifted, else 0)
    and is reported in ``info``; it never raises.
@@ -172,9 +177,11 @@ class LatentMPCConfig:
     round_trip: str = "held"
     #: move suppression for instances held near upright (the offset correction's gate): a
     #: weight on ``(u_k - u_{k-1})²`` (N·m)² over the plan, ``u_{-1}`` the torque applied
-    #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables. Short, light pendulums (fast
-    #: dynamics, high gain) otherwise settle into a ±2 N·m period-two chatter there
-    held_move_weight: float = 0.01
+    #: last (:func:`vcnode.mpc.cost.move_terms`); 0 disables (the default since the
+    #: fifth-stage model). Under ``ft1`` short, light pendulums (fast dynamics, high gain)
+    #: settle into a ±2 N·m period-two chatter there, which 0.01 removes; the fifth-stage
+    #: model does not chatter so, and 0.01 held such pendulums off upright instead
+    held_move_weight: float = 0.0
     #: ... only where the torque chatters: the mean |u_j - u_{j-1}| over the last
     #: ``offset_steps`` steps of applied torque is at least this (N·m; 0: wherever held), and from
     #: then on while held. Heavy pendulums held near upright need their torque to move fast
