@@ -52,14 +52,19 @@ def _chatter(ep):
     return np.abs(np.diff(ep.u[:, -50:, 0], axis=1)).mean(axis=1)
 
 
-def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums():
+@pytest.fixture(scope="module")
+def previous():
+    """The model the move weight was tuned on (``ft1``), loaded once."""
+    return Predictor.load(PREVIOUS_MODEL)
+
+
+def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums(previous):
     """With the model the weight was tuned on (``ft1``) the learned MPC holds the two short
     pendulums near upright with torques that flip between about ±2 N·m every step; with the
     suppression (weight 0.01, chatter gate 2 N·m) the torque settles and the strict rule passes."""
-    model = Predictor.load(PREVIOUS_MODEL)
-    free = _from_hanging_down(model, LatentMPCConfig(held_move_weight=0.0))
+    free = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.0))
     assert np.all(_chatter(free) > 1.0), _chatter(free)
-    held = _from_hanging_down(model, LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0))
+    held = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0))
     assert np.all(_chatter(held) < 0.1), _chatter(held)
     assert np.all(np.abs(held.theta[:, -50:]) < 0.1) and np.all(np.abs(held.state[:, -50:, 1]) < 0.5)
 
@@ -75,7 +80,7 @@ def test_the_shipped_default_holds_short_light_pendulums_without_suppression():
     assert np.all(np.abs(ep.theta[:, -50:]) < 0.1) and np.all(np.abs(ep.state[:, -50:, 1]) < 0.5)
 
 
-def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held():
+def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held(previous):
     """With ``held_move_chatter`` the suppression starts only once the held torque chatters,
     stays on while the instance is held (a gate that let go would let the chatter return),
     and is off again once it leaves the held region; in closed loop (``ft1``) the short
@@ -98,7 +103,7 @@ def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held():
     swinging[0, -1] = [np.cos(1.0), np.sin(1.0), 2.0]
     ctrl.act_batch(swinging, steady, swinging[:, -1])
     assert not ctrl.suppressing[0]  # left the held region: off
-    ep = _from_hanging_down(Predictor.load(PREVIOUS_MODEL), cfg, SHORT_LIGHT[:1])
+    ep = _from_hanging_down(previous, cfg, SHORT_LIGHT[:1])
     assert _chatter(ep)[0] < 0.1 and np.all(np.abs(ep.theta[0, -50:]) < 0.1)
 
 
