@@ -19,7 +19,22 @@ At every control step, for each instance:
    ``offset_min_cos`` and ``offset_max_speed`` of upright for ``offset_steps`` steps; on 500
    random instances (gym starts, seed 7) it took the strict success from 4.4 % to 76.0 %, the
    CaDM-rule success from 79.6 % to 76.6 %. The full latent residual
-   (``offset_model="latent"``, nz numbers) is too free and broke the swing-up;
+   (``offset_model="latent"``, nz numbers) is too free and broke the swing-up.
+   **Integral action while held** (``held_integral_gain`` 0.2 N·m per rad, at most
+   ``held_integral_limit`` 1 N·m): one fitted torque cannot absorb a latent model error
+   that is not along ``B``, and the fifth-stage model still held 2-3 % of its pendulums
+   still but 0.10-0.15 rad off upright (the strict rule's ``held_off``). In the same region
+   a second torque bias, the gain times the sum of the angles observed since the instance
+   entered it, is added through ``B`` to the offset, so an offset that stays keeps growing
+   the bias until the pendulum is upright (the integral of a PI controller). On 1000
+   development instances (seed 505) the strict success went from 0.954 to 0.969 (gym
+   starts) and 0.945 to 0.957 (hanging down), CaDM 0.964 to 0.960 and 0.927 to 0.929,
+   the return unchanged (-303, -378); held-off episodes of 4+ N·m pendulums went to zero.
+   Moving the cost's angle zero by the same sum instead (0.1 rad per rad, at most
+   0.15 rad) took the strict success *down* to 0.902: pendulums were then held off the
+   moved zero with a chattering torque, the controller could not hold a state its model
+   does not see as an equilibrium. The period-two chatter of short, light pendulums
+   (below) is untouched by either;
 2. **lift**: ``z_0 = encode(x_now)``. Default (``cost_mode="gauss_newton"``): the model
    rolls the warm plan (previous plan shifted) out from ``z_0``; along that latent
    trajectory the task cost ``θ² + 0.1 θ̇²`` of the *decoded* state is linearised
@@ -188,6 +203,15 @@ class LatentMPCConfig:
     #: (suppressed wherever held, the development set's CaDM success fell from 0.91 to 0.77),
     #: light ones chatter
     held_move_chatter: float = 2.0
+    #: integral action while held: for instances in the offset correction's region the model
+    #: gets a further torque bias ``held_integral_gain · Σ θ`` (N·m; ``Σ θ`` the sum of the
+    #: angles observed since the instance entered the region, rad, reset when it leaves):
+    #: ``B`` times it is added to the offset. A pendulum held still off upright, by a model
+    #: error that the correction's one fitted torque does not remove, is walked back to it.
+    #: 0 disables (see the module docstring for what it measured)
+    held_integral_gain: float = 0.2
+    #: ... the largest bias it adds (N·m; the sum is clipped there: no wind-up)
+    held_integral_limit: float = 1.0
     #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
     #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
@@ -220,6 +244,9 @@ class LatentMPCConfig:
         if not (self.held_move_weight >= 0 and self.held_move_chatter >= 0):
             raise ValueError(f"held_move_weight and held_move_chatter must be at least 0, got "
                              f"{self.held_move_weight}, {self.held_move_chatter}")
+        if not (self.held_integral_gain >= 0 and self.held_integral_limit >= 0):
+            raise ValueError(f"held_integral_gain and held_integral_limit must be at least 0, got "
+                             f"{self.held_integral_gain}, {self.held_integral_limit}")
         if not self.speed_weight > 0:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
 
@@ -298,12 +325,15 @@ class LatentMPCController:
         self.models: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kept (A, B, o)
         #: (E,) instances whose move suppression is on (``held_move_chatter``; stays on while held)
         self.suppressing: np.ndarray | None = None
+        #: (E,) sum of the angles observed while held (rad), see ``held_integral_gain``
+        self.held_theta_sum: np.ndarray | None = None
 
     def reset(self, n: int | None = None) -> None:
         """Forget previous plans and kept models (start of new episodes)."""
         self.plans = None if n is None else np.full((n, self.config.horizon, self.nu), np.nan)
         self.models = None
         self.suppressing = None
+        self.held_theta_sum = None
 
     # ------------------------------------------------------------------ batched
     def act_batch(
@@ -352,6 +382,8 @@ class LatentMPCController:
             if cfg.offset_steps > 0 and near.any():  # only the instances held near upright pay for it
                 o = o.copy()
                 o[near] += self._offset_correction(xh[near], uh[near], obs[near], A[near], B[near], o[near])
+            if cfg.held_integral_gain > 0:
+                o = o + np.einsum("eij,ej->ei", B, self._integral_torque(obs, near))
             error = None
         except Exception as exc:  # noqa: BLE001 - the control loop must keep running
             error = f"identify_error: {type(exc).__name__}: {exc}"
@@ -412,6 +444,19 @@ class LatentMPCController:
             status=status, plan=plans, z_pred=z_pred, reused_model=reused,
         )
         return u, info
+
+    def _integral_torque(self, obs: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """The integral action's torque bias (E, nu), N·m: ``held_integral_gain`` times the sum
+        of the angles of ``obs (E, 3)`` over the consecutive steps that ``near (E,)`` has held
+        (clipped to ``held_integral_limit``); zero elsewhere."""
+        cfg = self.config
+        E = len(obs)
+        was = self.held_theta_sum if self.held_theta_sum is not None and len(self.held_theta_sum) == E else np.zeros(E)
+        theta = np.arctan2(obs[:, 1], obs[:, 0])
+        cap = cfg.held_integral_limit / cfg.held_integral_gain
+        total = np.where(near & np.isfinite(theta), np.clip(was + theta, -cap, cap), 0.0)
+        self.held_theta_sum = total
+        return np.repeat((cfg.held_integral_gain * total)[:, None], self.nu, axis=1)
 
     def _offset_correction(self, xh, uh, obs, A, B, o) -> np.ndarray:
         """The offset correction (E,nz) from the model's mean latent one-step residual
