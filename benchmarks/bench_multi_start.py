@@ -1,5 +1,6 @@
-"""Multi-start SQP (``sqp_starts="shifted,high,low"``, everywhere and only below horizontal)
-against the single shifted-plan start (the baseline), on the same control steps, in the same run.
+"""Multi-start SQP (``sqp_starts="shifted,high,low"``: everywhere, away from upright (the
+default, ``sqp_starts_max_cos=0.98``) and only below horizontal) against the single
+shifted-plan start (the baseline), on the same control steps, in the same run.
 
 Inputs: E randomised pendulums (seed 5, gym starts) run in closed loop by the default learned
 controller; at steps 40, 80 and 120 the last 30 observed pairs and the current state, with
@@ -8,8 +9,11 @@ previous plans, so all start from the same shifted plan). Printed per step and v
 planning time per instance and step (median over instances, ms, one thread: the ``qp``
 latency of the evaluation; the median of 5 identical calls), its ratio to the baseline's, the share of instances whose plan differs from the
 baseline's (another start won), and the median and lowest ratio of the applied plan's planned
-cost to the baseline's.
-Run: ``python benchmarks/bench_multi_start.py [--model assets/models/mujoco-pendulum-vcnodeti] [--instances 64]``.
+cost to the baseline's. A second table runs whole episodes (``--episodes`` instances per start
+set, seed 6, 200 steps) with each variant and gives the planning seconds per episode (the sum
+of the ``qp`` latency over its controlled steps, median over the episodes; what a long
+evaluation pays) and its ratio to the baseline's.
+Run: ``python benchmarks/bench_multi_start.py [--model assets/models/mujoco-pendulum-vcnodeti] [--instances 64] [--episodes 32]``.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="assets/models/mujoco-pendulum-vcnodeti")
     ap.add_argument("--instances", type=int, default=64)
+    ap.add_argument("--episodes", type=int, default=32)
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = load_predictor(args.model)
@@ -44,7 +49,8 @@ def main() -> None:
     E = args.instances
     params = sample_params(system, E, rng)
     plans = {}
-    driver = LatentMPCController(model)
+    base = replace(LatentMPCConfig(), sqp_starts="shifted")
+    driver = LatentMPCController(model, base)
 
     def keep_plans(t: int) -> None:  # after step t: the previous plans of step t + 1
         if t + 1 in STEPS and driver.plans is not None:
@@ -52,12 +58,13 @@ def main() -> None:
 
     ep = run_batch(system, params, system.initial_state(rng, E, "gym"), driver, steps=max(STEPS) + 1,
                    excitation=make_excitation("pump", E, 0, 30), history=30, on_step=keep_plans)
-    base = LatentMPCConfig()
     variants = {
         "single (baseline)": base,
         "multi": replace(base, sqp_starts="shifted,high,low"),
+        "multi, cos θ ≤ 0.98": LatentMPCConfig(),
         "multi, cos θ ≤ 0": replace(base, sqp_starts="shifted,high,low", sqp_starts_max_cos=0.0),
     }
+    assert LatentMPCConfig().sqp_starts == "shifted,high,low" and LatentMPCConfig().sqp_starts_max_cos == 0.98
     probe = LatentMPCController(model, replace(base, offset_steps=0))
     print(f"{E} instances, model {args.model}; planning ms per instance and step (median)")
     print(f"{'step':>5} {'variant':>18} {'planning ms':>12} {'ratio':>6} {'won by another':>15} "
@@ -87,6 +94,26 @@ def main() -> None:
                   f"{ratio.min():>6.3f}")
     print("(cost ratios: the planned cost under the identified model without the offset correction and "
           "with the target's own round trip, so for instances held near upright they are approximate)")
+    episodes(model, system, variants, args.episodes)
+
+
+def episodes(model, system, variants: dict, n: int) -> None:
+    """The second table: whole episodes per variant, planning seconds per episode."""
+    rng = np.random.default_rng(6)
+    params = sample_params(system, n, rng)
+    starts = {s: system.initial_state(np.random.default_rng(7), n, s) for s in ("gym", "down")}
+    print(f"\nwhole episodes ({n} per start, seed 6, 200 steps): planning s per episode (median), ratio, CaDM-rule successes")
+    print(f"{'start':>5} {'variant':>20} {'planning s':>11} {'ratio':>6} {'successes':>10}")
+    from vcnode.evaluate.control import success_cadm
+
+    for start, state0 in starts.items():
+        ref = None
+        for name, cfg in variants.items():
+            ep = run_batch(system, params, state0, LatentMPCController(model, cfg), steps=200,
+                           excitation=make_excitation("pump", n, 0, 30), history=30)
+            per_episode = float(np.median(np.nansum(ep.qp_s, axis=1)))
+            ref = per_episode if ref is None else ref
+            print(f"{start:>5} {name:>20} {per_episode:>11.3f} {per_episode / ref:>6.2f} {int(success_cadm(ep.theta).sum()):>10}")
 
 
 if __name__ == "__main__":

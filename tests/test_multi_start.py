@@ -36,7 +36,7 @@ def windows():
 def test_plan_cost_is_the_task_cost_along_the_decoded_rollout(windows):
     model, A, B, o, z0, *_ = windows
     # no ridge and no terminal extension: the planned cost is exactly the decoded stage costs
-    ctrl = LatentMPCController(model, LatentMPCConfig(ridge=0.0, terminal_doublings=0))
+    ctrl = LatentMPCController(model, LatentMPCConfig(ridge=0.0, terminal_doublings=0, sqp_starts="shifted"))
     U = np.random.default_rng(0).uniform(-2, 2, (len(A), 24, 1))
     target = np.zeros((len(A), 2))
     z, decoded = z0, []
@@ -52,8 +52,8 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
     model, A, B, o, z0, xh, uh, obs = windows
     # away from the held region (no offset correction, the target's own round trip) both
     # controllers plan on exactly the identified (A, B, o) computed above
-    fixed = dict(offset_steps=0, round_trip="target")
-    single = LatentMPCController(model, LatentMPCConfig(**fixed))
+    fixed = dict(offset_steps=0, round_trip="target", sqp_starts_max_cos=1.0)
+    single = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed))
     multi = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed))
     u_single, info_single = single.act_batch(xh, uh, obs)
     u_multi, info_multi = multi.act_batch(xh, uh, obs)
@@ -70,8 +70,9 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
 def test_further_starts_only_where_allowed_by_the_angle(windows):
     model, A, B, o, z0, xh, uh, obs = windows
     fixed = dict(offset_steps=0, round_trip="target")
-    _, single = LatentMPCController(model, LatentMPCConfig(**fixed)).act_batch(xh, uh, obs)
-    _, everywhere = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed)).act_batch(xh, uh, obs)
+    _, single = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed)).act_batch(xh, uh, obs)
+    _, everywhere = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_max_cos=1.0,
+                                                               **fixed)).act_batch(xh, uh, obs)
     cut = float(np.median(obs[:, 0]))
     _, below = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_max_cos=cut,
                                                           **fixed)).act_batch(xh, uh, obs)
@@ -80,7 +81,7 @@ def test_further_starts_only_where_allowed_by_the_angle(windows):
     # the same choice among the same starts: OSQP's warm start differs with the solve order,
     # which moves a plan by a few 1e-3 N·m (and its cost by up to ~1e-4 relative), while plans from
     # different starts differ by N·m
-    ctrl = LatentMPCController(model, LatentMPCConfig(**fixed))
+    ctrl = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed))
     target = np.broadcast_to(ctrl.gn_target, (len(A), 2))
     cost_below, cost_everywhere = (ctrl.planner.plan_cost(A, B, o, z0, p.plan, target)[allowed] for p in (below, everywhere))
     np.testing.assert_allclose(cost_below, cost_everywhere, rtol=1e-3)
@@ -92,6 +93,14 @@ def test_further_starts_only_where_allowed_by_the_angle(windows):
 def test_sqp_starts_is_a_checked_setting(starts):
     with pytest.raises(ValueError, match="sqp_starts"):
         mpc_config({"sqp_starts": starts})
+
+
+def test_the_default_explores_away_from_upright_only():
+    """The default: the further starts ±2 N·m for pendulums more than 0.2 rad from upright
+    (cos θ ≤ 0.98), where they win (see ``LatentMPCConfig.sqp_starts``)."""
+    cfg = LatentMPCConfig()
+    assert cfg.sqp_starts == "shifted,high,low" and cfg.sqp_starts_max_cos == 0.98
+    assert np.cos(0.2) > cfg.sqp_starts_max_cos > np.cos(0.21)
 
 
 def test_sqp_starts_accepts_named_constant_plans():

@@ -85,8 +85,17 @@ At every control step, for each instance:
 3. **solve**: the condensed QP (:mod:`vcnode.mpc.qp`) with torque bounds ±2 N·m,
    warm-started from the instance's previous plan shifted by one step. Steps 2 and 3 are
    :class:`vcnode.mpc.sqp.SQPPlanner`; with ``sqp_starts="shifted,high,low"`` (multi-start)
-   they also run from the constant torques ±2 (``sqp_starts_max_cos=0``: only below horizontal)
-   and the plan of least planned cost is applied (measured in the README; not the default).
+   they also run from the constant torques ±2 and the plan of least planned cost is applied.
+   **Multi-start away from upright** (the default since 2026-12-17: ``sqp_starts="shifted,high,low"``,
+   ``sqp_starts_max_cos=0.98``). On 120 heavy pendulums (m·g·l/2 ≥ 5 N·m) from hanging down
+   a further start won at 2.6 % of the steps within 0.2 rad of upright, where 87 % of the
+   steps are, and at 12-47 % of the others (86 % of all wins). So the further starts run
+   only for instances more than 0.2 rad from upright, and planning costs about 1.2 times
+   the single start's (median) instead of three times. On 1000 development instances per
+   start (seed 505) the CaDM / strict success and the return went from 0.960 / 0.969 / -303
+   to 0.968 / 0.972 / -289 (gym starts) and 0.929 / 0.957 / -378 to 0.934 / 0.959 / -365
+   (hanging down); the further starts everywhere gave 0.970 / 0.976 / -288 and 0.930 /
+   0.957 / -366, only below horizontal 0.963 / 0.970 / -297 and 0.922 / 0.961 / -374.
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -215,11 +224,14 @@ class LatentMPCConfig:
     #: the plans each step's SQP starts from, comma-separated: "shifted" (the previous plan
     #: shifted by one step, always first), "high" / "low" (the constant torque u_high /
     #: u_low), "zero". With more than one, each start runs all ``sqp_iterations`` and the
-    #: plan of least planned cost (:meth:`vcnode.mpc.sqp.SQPPlanner.plan_cost`) is applied
-    sqp_starts: str = "shifted"
+    #: plan of least planned cost (:meth:`vcnode.mpc.sqp.SQPPlanner.plan_cost`) is applied.
+    #: The default since 2026-12-17 (with ``sqp_starts_max_cos=0.98``): multi-start while
+    #: the pendulum is more than 0.2 rad from upright; "shifted" alone is the earlier default
+    sqp_starts: str = "shifted,high,low"
     #: ... the further starts only for instances whose current cos θ is at most this
-    #: (0: below horizontal, where the swing is decided; 1: always)
-    sqp_starts_max_cos: float = 1.0
+    #: (0.98: away from upright, |θ| > 0.2 rad, the steps where other starts win; 0: below
+    #: horizontal; 1: always)
+    sqp_starts_max_cos: float = 0.98
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0

@@ -14,7 +14,8 @@ the SQP also runs from the constant torques ``u_high`` and ``u_low`` (push eithe
 throughout), and the plan of least planned cost (:meth:`SQPPlanner.plan_cost`: what the QP
 minimises, at the plan's own linearisation) is applied; ties keep the earlier start, so the
 shifted plan wins unless another is strictly cheaper. Planning costs as many times as there
-are starts; one OSQP solve does not change.
+are starts for the instances that explore (the controller's default: those more than 0.2 rad
+from upright, ``sqp_starts_max_cos=0.98``); one OSQP solve does not change.
 
 Shapes: a chunk of ``e`` instances, horizon ``H``, latent size ``nz``, ``nu`` controls;
 ``A (e,nz,nz)``, ``B (e,nz,nu)``, ``o (e,nz)``, ``z0 (e,nz)``, plans ``(e,H,nu)`` in N·m, the
