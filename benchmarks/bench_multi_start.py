@@ -2,7 +2,7 @@
 default, ``sqp_starts_max_cos=0.98``) and only below horizontal) against the single
 shifted-plan start (the baseline), on the same control steps, in the same run.
 
-Inputs: E randomised pendulums (seed 5, gym starts) run in closed loop by the default learned
+Inputs: E randomised pendulums (seed 5, gym starts) run in closed loop by the single-start learned
 controller; at steps 40, 80 and 120 the last 30 observed pairs and the current state, with
 each instance's previous plan, are handed to a fresh controller of each variant (the same
 previous plans, so all start from the same shifted plan). Printed per step and variant: the
@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from vcnode.data.randomize import sample_params
+from vcnode.evaluate.control import success_cadm
 from vcnode.models.ensemble import load_predictor
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
@@ -104,8 +105,6 @@ def episodes(model, system, variants: dict, n: int) -> None:
     starts = {s: system.initial_state(np.random.default_rng(7), n, s) for s in ("gym", "down")}
     print(f"\nwhole episodes ({n} per start, seed 6, 200 steps): planning s per episode (median), ratio, CaDM-rule successes")
     print(f"{'start':>5} {'variant':>20} {'planning s':>11} {'ratio':>6} {'successes':>10}")
-    from vcnode.evaluate.control import success_cadm
-
     for start, state0 in starts.items():
         ref = None
         for name, cfg in variants.items():
