@@ -90,8 +90,10 @@ At every control step, for each instance:
    ``sqp_starts_max_cos=0.98``). On 120 heavy pendulums (m·g·l/2 ≥ 5 N·m) from hanging down
    a further start won at 2.6 % of the steps within 0.2 rad of upright, where 87 % of the
    steps are, and at 12-47 % of the others (86 % of all wins). So the further starts run
-   only for instances more than 0.2 rad from upright, and planning costs about 1.2 times
-   the single start's (median) instead of three times. On 1000 development instances per
+   only for instances more than 0.2 rad from upright: per whole episode 1.05 times the
+   single start's planning from Gymnasium's starts and 1.7 times from hanging down
+   (``benchmarks/bench_multi_start.py``, 16 episodes each), where the further starts
+   everywhere cost 3.7 times per step after the excitation. On 1000 development instances per
    start (seed 505) the CaDM / strict success and the return went from 0.960 / 0.969 / -303
    to 0.968 / 0.972 / -289 (gym starts) and 0.929 / 0.957 / -378 to 0.934 / 0.959 / -365
    (hanging down); the further starts everywhere gave 0.970 / 0.976 / -288 and 0.930 /
