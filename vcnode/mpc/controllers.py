@@ -98,6 +98,27 @@ At every control step, for each instance:
    to 0.968 / 0.972 / -289 (gym starts) and 0.929 / 0.957 / -378 to 0.934 / 0.959 / -365
    (hanging down); the further starts everywhere gave 0.970 / 0.976 / -288 and 0.930 /
    0.957 / -366, only below horizontal 0.963 / 0.970 / -297 and 0.922 / 0.961 / -374.
+   **Planned torque authority on the approach** (the default since 2026-12-21:
+   ``swing_torque_scale=0.7`` for instances with ``0 < cos θ ≤ 0.98``). On swings of heavy
+   pendulums the identified model lags the true pendulum on its way up
+   (``benchmarks/bench_approach_bias.py``) and credits the torque with more effect than it
+   has: on 280 heavy pendulums (m·g·l/2 ≥ 6 N·m, hanging down, seed 505) the spread of θ̇
+   between constant +2 and -2 N·m over 1, 4 and 10 steps was, in the median over states more
+   than 0.5 rad from upright, 1.7, 1.4 and 1.1 times the truth's. Counting on braking it does
+   not have, the planner brought a second swing in too fast: after a first swing that fell
+   short, 30 of 73 passed over the top, where energy shaping with the true parameters caught
+   82 of 89. So those instances are planned with ``0.7 B`` (the offset corrections near
+   upright keep ``B``). On 1000 fresh development instances per start (seed 606; CaDM /
+   strict / return, against the previous default on the same instances): 0.963 / 0.967 /
+   -293 to 0.973 / 0.975 / -290 from Gymnasium's starts (13 instances pass CaDM's rule only
+   with it, 3 only without), 0.933 / 0.961 / -367 to 0.943 / 0.961 / -370 hanging down (17
+   and 7); the light pendulums' return from hanging down lost 10 (they approach more
+   slowly). Scaled everywhere away from upright (``swing_torque_min_cos=-1``): 0.977 /
+   0.974 / -283 and 0.929 / 0.958 / -372, and on seed 505 0.975 / 0.977 / -283 (gym) and
+   0.938 / 0.965 / -368 (down) against 0.968 / 0.972 / -289 and 0.934 / 0.959 / -365;
+   0.5 instead of 0.7 (everywhere, seed 505, down) 0.935 / 0.965 / -381. A planned speed
+   weight rising to 0.1 near upright instead did worse on the heavy pendulums (CaDM 0.789
+   to 0.761 on the 280 above).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -234,6 +255,16 @@ class LatentMPCConfig:
     #: (0.98: away from upright, |θ| > 0.2 rad, the steps where other starts win; 0: below
     #: horizontal; 1: always)
     sqp_starts_max_cos: float = 0.98
+    #: planned torque authority on the approach: the identified ``B`` is scaled by this for
+    #: the instances with ``swing_torque_min_cos < cos θ ≤ swing_torque_max_cos`` (above
+    #: horizontal, more than 0.2 rad from upright; 1: off). The model credits the torque there
+    #: with more effect than it has and lags the true pendulum on its way up, so the unscaled
+    #: planner arrives too fast; see the module docstring. The default since 2026-12-21
+    swing_torque_scale: float = 0.7
+    #: ... (cos θ)
+    swing_torque_max_cos: float = 0.98
+    #: ... and above this (cos θ; -1: everywhere below ``swing_torque_max_cos``)
+    swing_torque_min_cos: float = 0.0
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -263,6 +294,8 @@ class LatentMPCConfig:
                              f"{self.held_integral_gain}, {self.held_integral_limit}")
         if not self.speed_weight > 0:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
+        if not self.swing_torque_scale > 0:
+            raise ValueError(f"swing_torque_scale must be positive, got {self.swing_torque_scale}")
 
 
 def mpc_config(settings: dict, **fixed) -> LatentMPCConfig:
@@ -421,6 +454,9 @@ class LatentMPCController:
                 self.suppressing = suppress
             if cfg.round_trip == "held" and near.any():
                 target[near] = round_trip_target(self.model, obs[near])
+            if cfg.swing_torque_scale != 1.0:  # planned authority on the approach
+                swinging = (obs[:, 0] <= cfg.swing_torque_max_cos) & (obs[:, 0] > cfg.swing_torque_min_cos)
+                B = B * np.where(swinging, cfg.swing_torque_scale, 1.0)[:, None, None]
             for lo in range(0, E, cfg.chunk):
                 sl = slice(lo, min(E, lo + cfg.chunk))
                 tc = time.perf_counter()

@@ -1,0 +1,48 @@
+"""The planned torque authority on the approach (``LatentMPCConfig.swing_torque_scale``): the
+controller plans the instances in the gated range of cos θ with the identified ``B`` scaled, the
+others with ``B`` itself."""
+
+import numpy as np
+import pytest
+import torch
+
+from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController, mpc_config
+from vcnode.mpc.sqp import rollout
+
+from test_multi_start import windows  # noqa: F401 - the shared fixture: 8 pumped pendulums' windows
+
+torch.set_num_threads(1)
+
+
+def test_swinging_instances_are_planned_with_the_scaled_torque_gain(windows):
+    model, A, B, o, z0, xh, uh, obs = windows
+    cut = float(np.median(obs[:, 0]))
+    swinging = obs[:, 0] <= cut
+    assert swinging.any() and not swinging.all()
+    # away from the held region (no offset correction or integral, the target's own round trip)
+    # the controller plans on exactly the identified (A, B, o) computed above, B scaled or not
+    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted")
+    _, plain = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=1.0, **fixed)).act_batch(xh, uh, obs)
+    _, scaled = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=0.7, swing_torque_max_cos=cut,
+                                                           swing_torque_min_cos=-1.0, **fixed)).act_batch(xh, uh, obs)
+    assert plain.solved.all() and scaled.solved.all()
+    gain = np.where(swinging, 0.7, 1.0)[:, None, None]
+    np.testing.assert_allclose(scaled.z_pred, rollout(A, gain * B, o, z0, scaled.plan), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(plain.z_pred, rollout(A, B, o, z0, plain.plan), rtol=1e-9, atol=1e-9)
+    # the same QPs for the others: OSQP's warm start differs with the solve order, which moves a
+    # plan by a few 1e-3 N·m
+    np.testing.assert_allclose(scaled.plan[~swinging], plain.plan[~swinging], atol=2e-2)
+    assert np.any(np.abs(scaled.plan[swinging] - plain.plan[swinging]) > 0.1)  # the scale mattered
+
+
+def test_the_default_scales_the_approach_only():
+    """The default: ``0.7 B`` for pendulums above horizontal and more than 0.2 rad from upright."""
+    cfg = LatentMPCConfig()
+    assert (cfg.swing_torque_scale, cfg.swing_torque_min_cos, cfg.swing_torque_max_cos) == (0.7, 0.0, 0.98)
+    assert mpc_config({"swing_torque_scale": 1.0}).swing_torque_scale == 1.0
+
+
+@pytest.mark.parametrize("scale", [0.0, -0.5, float("nan")])
+def test_swing_torque_scale_is_a_checked_setting(scale):
+    with pytest.raises(ValueError, match="swing_torque_scale"):
+        mpc_config({"swing_torque_scale": scale})
