@@ -108,8 +108,8 @@ At every control step, for each instance:
    not have, the planner brought a second swing in too fast: after a first swing that fell
    short, 30 of 73 passed over the top, where energy shaping with the true parameters caught
    82 of 89. So those instances are planned with ``0.7 B`` (the offset corrections near
-   upright keep ``B``). On 1000 fresh development instances per start (seed 606; CaDM /
-   strict / return, against the previous default on the same instances): 0.963 / 0.967 /
+   upright keep ``B``). On 1000 development instances per start (seed 606, which chose the
+   gate, seed 505 the scale; CaDM / strict / return, against the previous default): 0.963 / 0.967 /
    -293 to 0.973 / 0.975 / -290 from Gymnasium's starts (13 instances pass CaDM's rule only
    with it, 3 only without), 0.933 / 0.961 / -367 to 0.943 / 0.961 / -370 hanging down (17
    and 7); the light pendulums' return from hanging down lost 10 (they approach more
