@@ -18,6 +18,11 @@ replaced by what happened). Scored at horizons h = 4, 8, 12, 16:
 
 A model that is behind on the approach makes the MPC pump more than it should, and the
 pendulum arrives too fast to be caught (``over_the_top``).
+
+The last table is the model's torque authority (what ``LatentMPCConfig.swing_torque_scale``
+compensates): from the same states, every 6th step, more than 0.5 rad from upright, the spread
+of θ̇ between constant +2 and -2 N·m after k = 1, 4, 10 steps, the model's over the true
+system's (median and quartiles; above 1: the model credits the torque with more effect than it has).
 Run: ``python benchmarks/bench_approach_bias.py [--take 40 --seed 7 --bin 4,8] [--failed FILE.npz]``.
 """
 
@@ -69,6 +74,38 @@ def prediction_errors(model: Predictor, system, state: np.ndarray, u: np.ndarray
                 "speed": mean(r["speed"]), "abs": mean(r["abs"])} for h, r in rows.items()}
 
 
+AUTHORITY_STEPS = (1, 4, 10)
+
+
+def torque_authority(model: Predictor, system, state: np.ndarray, u: np.ndarray, params: np.ndarray) -> dict[int, np.ndarray]:
+    """Per k of :data:`AUTHORITY_STEPS`: ratios ``(n,)`` of the model's θ̇ spread between constant
+    +2 and -2 N·m after k steps to the true system's, over the states of episodes ``state (E, T+1, 2)``,
+    ``u (E, T, 1)`` (parameters ``params (E, P)``) more than 0.5 rad from upright."""
+    obs = system.observe(state.reshape(-1, 2)).reshape(*state.shape[:2], -1)
+    K = max(AUTHORITY_STEPS)
+    ratios: dict[int, list] = {k: [] for k in AUTHORITY_STEPS}
+    for t in range(CONTEXT + 10, state.shape[1] - 1, 6):
+        ident = model.identify(obs[:, t - CONTEXT:t], u[:, t - CONTEXT:t])
+        A, B, o = (np.asarray(a, dtype=np.float64) for a in (ident.A_d, ident.B_d, ident.o_d))
+        z0 = np.asarray(model.encode(obs[:, t]), dtype=np.float64)
+        spread = {}
+        for torque in (2.0, -2.0):
+            U = np.full((len(state), K, 1), torque)
+            x = model.decode(rollout(A, B, o, z0, U).reshape(-1, z0.shape[1])).reshape(len(state), K, -1)
+            true, s = [], state[:, t]
+            for _ in range(K):
+                s = system.step(s, U[:, 0], params)
+                true.append(s[:, 1])
+            spread[torque] = (x[..., 2], np.stack(true, axis=1))
+        away = np.cos(state[:, t, 0]) < np.cos(0.5)
+        for k in AUTHORITY_STEPS:
+            m = spread[2.0][0][:, k - 1] - spread[-2.0][0][:, k - 1]
+            tr = spread[2.0][1][:, k - 1] - spread[-2.0][1][:, k - 1]
+            ok = away & (np.abs(tr) > 1e-6)
+            ratios[k].append(m[ok] / tr[ok])
+    return {k: np.concatenate(r) for k, r in ratios.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="assets/models/mujoco-pendulum-vcnodeti")
@@ -111,6 +148,12 @@ def main() -> None:
                 print(f"{name:<11} {h:>3} {r['all']:>10.3f} {r['n']:>11d} {r['abs']:>15.3f} {r['along']:>+7.3f} {r['speed']:>+12.2f}")
             else:
                 print(f"{name:<11} {h:>3} {r['all']:>10.3f} {0:>11d} {'-':>15} {'-':>7} {'-':>12}")
+    print()
+    print(f"{'episodes of':<11} {'k':>3} {'n':>6} {'authority model/true: median':>29} {'q25':>6} {'q75':>6}")
+    for name, ep in episodes.items():
+        for k, r in torque_authority(model, system, ep.state, ep.u, params[pick]).items():
+            q25, q50, q75 = np.quantile(r, [0.25, 0.5, 0.75]) if len(r) else (np.nan,) * 3
+            print(f"{name:<11} {k:>3} {len(r):>6} {q50:>29.2f} {q25:>6.2f} {q75:>6.2f}")
 
 
 if __name__ == "__main__":

@@ -101,8 +101,9 @@ At every control step, for each instance:
    **Planned torque authority on the approach** (the default since 2026-12-21:
    ``swing_torque_scale=0.7`` for instances with ``0 < cos θ ≤ 0.98``). On swings of heavy
    pendulums the identified model lags the true pendulum on its way up
-   (``benchmarks/bench_approach_bias.py``) and credits the torque with more effect than it
-   has: on 280 heavy pendulums (m·g·l/2 ≥ 6 N·m, hanging down, seed 505) the spread of θ̇
+   and credits the torque with more effect than it has (both in
+   ``benchmarks/bench_approach_bias.py``): on 280 heavy pendulums (m·g·l/2 ≥ 6 N·m,
+   hanging down, seed 505) the spread of θ̇
    between constant +2 and -2 N·m over 1, 4 and 10 steps was, in the median over states more
    than 0.5 rad from upright, 1.7, 1.4 and 1.1 times the truth's. Counting on braking it does
    not have, the planner brought a second swing in too fast: after a first swing that fell
