@@ -154,6 +154,7 @@ from typing import Protocol
 import numpy as np
 
 from vcnode.mpc.cost import LatentCost, decoded_target, latent_box, lift_cost, round_trip_target
+from vcnode.mpc.heaviness import identified_gravity_torque
 from vcnode.mpc.qp import LatentQP, QPSettings
 from vcnode.mpc.sqp import SQP_STARTS, SQPPlanner, no_plan, rollout
 
@@ -266,6 +267,10 @@ class LatentMPCConfig:
     swing_torque_max_cos: float = 0.98
     #: ... and above this (cos θ; -1: everywhere below ``swing_torque_max_cos``)
     swing_torque_min_cos: float = 0.0
+    #: ... and only for the instances whose identified gravity torque (N·m; the model's own
+    #: one-step response at horizontal, :func:`vcnode.mpc.heaviness.identified_gravity_torque`,
+    #: from the episode's first window) is at least this (0: whatever the weight)
+    swing_torque_min_gravity: float = 0.0
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -297,6 +302,8 @@ class LatentMPCConfig:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
         if not self.swing_torque_scale > 0:
             raise ValueError(f"swing_torque_scale must be positive, got {self.swing_torque_scale}")
+        if not self.swing_torque_min_gravity >= 0:
+            raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
 
 def mpc_config(settings: dict, **fixed) -> LatentMPCConfig:
@@ -375,6 +382,8 @@ class LatentMPCController:
         self.suppressing: np.ndarray | None = None
         #: (E,) sum of the angles observed while held (rad), see ``held_integral_gain``
         self.held_theta_sum: np.ndarray | None = None
+        #: (E,) identified gravity torque (N·m) from each episode's first window, see ``swing_torque_min_gravity``
+        self.weight: np.ndarray | None = None
 
     def reset(self, n: int | None = None) -> None:
         """Forget previous plans and kept models (start of new episodes)."""
@@ -382,6 +391,7 @@ class LatentMPCController:
         self.models = None
         self.suppressing = None
         self.held_theta_sum = None
+        self.weight = None
 
     # ------------------------------------------------------------------ batched
     def act_batch(
@@ -424,6 +434,8 @@ class LatentMPCController:
                 o[ok] = np.asarray(ident.o_d, dtype=np.float64)
                 z0[ok] = np.asarray(self.model.encode(obs[ok]), dtype=np.float64)
             A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
+            if cfg.swing_torque_scale != 1.0 and cfg.swing_torque_min_gravity > 0:
+                self._identified_weight(A, B, o)  # before the offset corrections move o
             # held near upright: the current and the last offset_steps observations
             recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
             near = np.all((recent[..., 0] >= cfg.offset_min_cos) & (np.abs(recent[..., -1]) <= cfg.offset_max_speed), axis=1)
@@ -457,6 +469,8 @@ class LatentMPCController:
                 target[near] = round_trip_target(self.model, obs[near])
             if cfg.swing_torque_scale != 1.0:  # planned authority on the approach
                 swinging = (obs[:, 0] <= cfg.swing_torque_max_cos) & (obs[:, 0] > cfg.swing_torque_min_cos)
+                if cfg.swing_torque_min_gravity > 0:
+                    swinging &= self.weight >= cfg.swing_torque_min_gravity
                 B = B * np.where(swinging, cfg.swing_torque_scale, 1.0)[:, None, None]
             for lo in range(0, E, cfg.chunk):
                 sl = slice(lo, min(E, lo + cfg.chunk))
@@ -557,6 +571,21 @@ class LatentMPCController:
         B = np.where(reuse[:, None, None], kB, B)
         o = np.where(reuse[:, None], ko, o)
         return A, B, o, reuse
+
+    def _identified_weight(self, A: np.ndarray, B: np.ndarray, o: np.ndarray) -> np.ndarray:
+        """``(E,)`` identified gravity torque (N·m) of each instance, from its first finite
+        identification in the episode (the excitation's window) and kept until :meth:`reset`;
+        NaN until then. Later windows cover other parts of the swing and the local model's
+        estimate wanders: for 5–6 N·m pendulums from hanging down (seed 606) it ranged 2.3–4.0
+        over an episode, against 3.7–4.3 from the excitation's windows."""
+        E = len(A)
+        if self.weight is None or len(self.weight) != E:
+            self.weight = np.full(E, np.nan)
+        todo = (np.isnan(self.weight) & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(B), axis=(1, 2))
+                & np.all(np.isfinite(o), axis=1))
+        if todo.any():
+            self.weight[todo] = identified_gravity_torque(self.model, A[todo], B[todo], o[todo], self.config.u_high)
+        return self.weight
 
     def _previous(self, i: int) -> np.ndarray | None:
         p = self.plans[i] if self.plans is not None and i < len(self.plans) else None

@@ -1,0 +1,43 @@
+"""How heavy the identified latent model thinks a pendulum is, in N·m.
+
+For the pendulum ``θ̈ = 3g/(2l)·sin θ + 3u/(m·l²)`` (θ from upright), the ratio of the speed
+gravity adds at horizontal to the speed a torque ``u`` adds is ``(m·g·l/2) / u``: the gravity
+torque that the torque limit has to beat (``vcnode.evaluate.breakdown.gravity_torque``).
+:func:`identified_gravity_torque` reads that ratio off one step of the identified discrete-time
+latent system ``z' = A z + B u + o`` from the two horizontal states, decoded, so it uses the
+learned model and nothing else. The model credits the torque with more effect than it has
+(``benchmarks/bench_approach_bias.py``), so the estimate is compressed: on 400 pumped windows
+from hanging down (seed 777) it correlated 0.94 with the true ``m·g·l/2``, and the medians per
+true bin 0–3, 3–4, 4–5, 5–6, 6–8 and 8+ N·m were 2.5, 3.0, 3.5, 4.1, 4.5 and 5.1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: the two horizontal states (cos θ, sin θ, θ̇) of the pendulum's observation
+HORIZONTAL = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def identified_gravity_torque(model, A: np.ndarray, B: np.ndarray, o: np.ndarray,
+                              torque: float = 2.0) -> np.ndarray:
+    """Identified gravity torque ``(E,)`` in N·m of the systems ``A (E, nz, nz)``,
+    ``B (E, nz, 1)``, ``o (E, nz)``: ``torque`` times gravity's one-step change of θ̇ at
+    horizontal (pulling away from upright, from rest) over the change ``torque`` N·m makes,
+    averaged over both sides. ``model`` has ``encode (N, 3) -> (N, nz)`` and
+    ``decode (N, nz) -> (N, 3)``. A system whose torque does not speed the pendulum up gives NaN."""
+    A, B, o = (np.asarray(m, dtype=np.float64) for m in (A, B, o))
+    E = len(A)
+    z = np.asarray(model.encode(HORIZONTAL), dtype=np.float64)  # (2, nz)
+    free = np.einsum("eij,sj->esi", A, z) + o[:, None]  # (E, 2, nz): one step, no torque
+    push = B[:, None, :, 0] * torque
+    states = np.concatenate([free, free + push, free - push], axis=1).reshape(E * 6, -1)
+    speed = np.asarray(model.decode(states.astype(np.float32)), dtype=np.float64)[:, 2].reshape(E, 3, 2)
+    gravity = speed[:, 0] * HORIZONTAL[:, 1]  # (E, 2): θ̇ gained away from upright
+    gain = (speed[:, 1] - speed[:, 2]) / 2.0  # (E, 2): θ̇ gained per `torque` N·m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(gain > 0, torque * gravity / gain, np.nan)
+    return ratio.mean(axis=1)
+
+
+__all__ = ["HORIZONTAL", "identified_gravity_torque"]
