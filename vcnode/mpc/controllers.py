@@ -119,7 +119,10 @@ At every control step, for each instance:
    0.938 / 0.965 / -368 (down) against 0.968 / 0.972 / -289 and 0.934 / 0.959 / -365;
    0.5 instead of 0.7 (everywhere, seed 505, down) 0.935 / 0.965 / -381. A planned speed
    weight rising to 0.1 near upright instead did worse on the heavy pendulums (CaDM 0.789
-   to 0.761 on the 280 above).
+   to 0.761 on the 280 above). Opt-in, ``swing_torque_min_gravity=3.2`` keeps ``B`` for the
+   pendulums the model identifies as light (:mod:`vcnode.mpc.heaviness`, from the episode's
+   first window): seed 606 0.972 / 0.977 / -289 (gym) and 0.941 / 0.959 / -366 (down), the
+   light pendulums' return from hanging down back to the unscaled controller's.
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near

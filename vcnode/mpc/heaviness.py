@@ -6,9 +6,11 @@ torque that the torque limit has to beat (``vcnode.evaluate.breakdown.gravity_to
 :func:`identified_gravity_torque` reads that ratio off one step of the identified discrete-time
 latent system ``z' = A z + B u + o`` from the two horizontal states, decoded, so it uses the
 learned model and nothing else. The model credits the torque with more effect than it has
-(``benchmarks/bench_approach_bias.py``), so the estimate is compressed: on 400 pumped windows
-from hanging down (seed 777) it correlated 0.94 with the true ``m·g·l/2``, and the medians per
-true bin 0–3, 3–4, 4–5, 5–6, 6–8 and 8+ N·m were 2.5, 3.0, 3.5, 4.1, 4.5 and 5.1.
+(``benchmarks/bench_approach_bias.py``), so the estimate is compressed. From the 30 pumping steps
+of 400 pendulums hanging down (seed 777; ``benchmarks/bench_identified_weight.py``), it
+correlated 0.94 with the true ``m·g·l/2``. The medians per true bin 0–3, 3–4, 4–5, 5–6, 6–8
+and 8+ N·m were 2.5, 3.0, 3.5, 4.1, 4.5 and 5.1. From Gymnasium's starts the windows cover
+other parts of the swing and the correlation was 0.66 (medians 2.4, 2.8, 3.0, 3.2, 3.8, 4.0).
 """
 
 from __future__ import annotations
