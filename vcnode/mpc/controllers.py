@@ -579,8 +579,10 @@ class LatentMPCController:
         """``(E,)`` identified gravity torque (N·m) of each instance, from its first finite
         identification in the episode (the excitation's window) and kept until :meth:`reset`;
         NaN until then. Later windows cover other parts of the swing and the local model's
-        estimate wanders: for 5–6 N·m pendulums from hanging down (seed 606) it ranged 2.3–4.0
-        over an episode, against 3.7–4.3 from the excitation's windows."""
+        estimate wanders: in a probe (not shipped) of 12 pendulums of 5–6 N·m from hanging down
+        (seed 606, the default controller, every 3rd step of 30–120) its 10th–90th percentiles
+        over an episode were about 2.3–4.0, against 3.7–4.3 from the excitation's windows of
+        that bin in ``benchmarks/bench_identified_weight.py``."""
         E = len(A)
         if self.weight is None or len(self.weight) != E:
             self.weight = np.full(E, np.nan)
