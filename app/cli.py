@@ -21,6 +21,7 @@ COMMANDS: tuple[str, ...] = (
     "collect",
     "train",
     "evaluate",
+    "calibrate",
     "record",
     "view",
     "serve",

@@ -119,11 +119,13 @@ def test_bad_manifests_give_one_readable_error(tmp_path):
 
 def test_the_shipped_ensemble_swings_a_nominal_pendulum_up_from_hanging_down(shipped_ensemble):
     from vcnode.mpc.closed_loop import run_batch
-    from vcnode.mpc.controllers import LatentMPCController
+    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
     from vcnode.mpc.excitation import EnergyPumpExcitation
     from vcnode.systems import get_system
 
-    ep = run_batch(get_system("mujoco-pendulum"), NOMINAL, DOWN, LatentMPCController(shipped_ensemble), steps=200,
+    # an ensemble has no single embedding to shift (vcnode.mpc.embedding_shift)
+    ctrl = LatentMPCController(shipped_ensemble, LatentMPCConfig(embedding_shift=0.0))
+    ep = run_batch(get_system("mujoco-pendulum"), NOMINAL, DOWN, ctrl, steps=200,
                    excitation=EnergyPumpExcitation())
     assert _strict(ep), f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
     assert not ep.used_safe_action[0, 30:].any()
@@ -135,7 +137,11 @@ def test_evaluate_control_takes_an_ensemble_folder():
     cli = [sys.executable, "-m", "app.cli", "evaluate", "control", "--model", str(SHIPPED_ENSEMBLE),
            "--instances", "2", "--controllers", "vcnode", "--starts", "gym", "--workers", "1", "--json",
            "--no-progress"]
-    proc = subprocess.run(cli, capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    refused = subprocess.run(cli, capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    assert refused.returncode != 0 and "embedding_shift needs the model's embedding calibration" in refused.stderr, \
+        refused.stderr[-2000:]
+    proc = subprocess.run(cli + ["--mpc", "embedding_shift=0"], capture_output=True, text=True, env=env, cwd=repo,
+                          timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
     assert out["model"] == str(SHIPPED_ENSEMBLE)

@@ -25,8 +25,9 @@ def windows():
     rng = np.random.default_rng(11)
     E = 8
     params = np.column_stack([rng.uniform(7, 13, E), rng.uniform(0.7, 1.3, E), rng.uniform(0.7, 1.3, E)])
-    # the windows were chosen with the controller of 2026-12-17 (before the approach's torque scale)
-    driver = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=1.0))
+    # the windows were chosen with the controller of 2026-12-17 (before the approach's torque
+    # scale and the embedding shift)
+    driver = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=1.0, embedding_shift=0.0))
     ep = run_batch(system, params, system.initial_state(rng, E, "gym"), driver, steps=40,
                    excitation=make_excitation("pump", E, 0, 30), history=30)
     xh, uh, obs = ep.obs[:, 10:40], ep.u[:, 10:40], ep.obs[:, 40]
@@ -54,7 +55,7 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
     model, A, B, o, z0, xh, uh, obs = windows
     # away from the held region (no offset correction, the target's own round trip, B unscaled)
     # both controllers plan on exactly the identified (A, B, o) computed above
-    fixed = dict(offset_steps=0, round_trip="target", sqp_starts_max_cos=1.0, swing_torque_scale=1.0)
+    fixed = dict(offset_steps=0, round_trip="target", sqp_starts_max_cos=1.0, swing_torque_scale=1.0, embedding_shift=0.0)
     single = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed))
     multi = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", **fixed))
     u_single, info_single = single.act_batch(xh, uh, obs)
@@ -71,7 +72,7 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
 
 def test_further_starts_only_where_allowed_by_the_angle(windows):
     model, A, B, o, z0, xh, uh, obs = windows
-    fixed = dict(offset_steps=0, round_trip="target", swing_torque_scale=1.0)
+    fixed = dict(offset_steps=0, round_trip="target", swing_torque_scale=1.0, embedding_shift=0.0)
     _, single = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed)).act_batch(xh, uh, obs)
     _, everywhere = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_max_cos=1.0,
                                                                **fixed)).act_batch(xh, uh, obs)

@@ -20,9 +20,10 @@ def test_swinging_instances_are_planned_with_the_scaled_torque_gain(windows):
     cut = float(np.median(obs[:, 0]))
     swinging = obs[:, 0] <= cut
     assert swinging.any() and not swinging.all()
-    # away from the held region (no offset correction or integral, the target's own round trip)
-    # the controller plans on exactly the identified (A, B, o) computed above, B scaled or not
-    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted")
+    # away from the held region (no offset correction or integral, the target's own round trip,
+    # no embedding shift) the controller plans on exactly the identified (A, B, o) computed
+    # above, B scaled or not
+    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", embedding_shift=0.0)
     _, plain = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=1.0, **fixed)).act_batch(xh, uh, obs)
     _, scaled = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=0.7, swing_torque_max_cos=cut,
                                                            swing_torque_min_cos=-1.0, **fixed)).act_batch(xh, uh, obs)
@@ -42,7 +43,7 @@ def test_the_weight_gate_scales_only_the_identified_heavy_ones(windows):
     cut = float(np.median(heavy))
     gated = heavy >= cut
     assert gated.any() and not gated.all()
-    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted",
+    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", embedding_shift=0.0,
                  swing_torque_min_cos=-1.0, swing_torque_max_cos=1.0)  # every instance is swinging
     _, info = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=0.7, swing_torque_min_gravity=cut,
                                                          **fixed)).act_batch(xh, uh, obs)
@@ -53,7 +54,8 @@ def test_the_weight_gate_scales_only_the_identified_heavy_ones(windows):
 
 def test_the_identified_weight_is_kept_for_the_episode(windows):
     model, A, B, o, z0, xh, uh, obs = windows
-    ctrl = LatentMPCController(model, LatentMPCConfig(swing_torque_min_gravity=3.0))
+    # the estimate reads the identification the controller plans on (shifted when embedding_shift is on)
+    ctrl = LatentMPCController(model, LatentMPCConfig(swing_torque_min_gravity=3.0, embedding_shift=0.0))
     ctrl.act_batch(xh, uh, obs)
     first = ctrl.weight.copy()
     np.testing.assert_allclose(first, identified_gravity_torque(model, A, B, o), rtol=1e-5)

@@ -27,7 +27,7 @@ MPC (:func:`run_mpc`): see its docstring.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -456,7 +456,12 @@ def run_mpc(
     if steps <= EXCITATION_STEPS:
         raise ValueError(f"an MPC episode needs more than the {EXCITATION_STEPS} excitation steps, got steps={steps}")
     t_start = time.perf_counter()
-    controller = controller or LatentMPCController(predictor, LatentMPCConfig(horizon=MPC_HORIZON))
+    if controller is None:
+        # the default controller; a model without an embedding calibration (an ensemble, a model
+        # trained here and not calibrated) runs it without the embedding shift
+        calibrated = getattr(predictor, "embedding_calibration", None) is not None
+        config = LatentMPCConfig(horizon=MPC_HORIZON)
+        controller = LatentMPCController(predictor, config if calibrated else replace(config, embedding_shift=0.0))
     horizon = int(controller.config.horizon)
     tap = _PlanTap(controller)
     sim.set_params(float(g), float(m), float(l))  # validates before anything runs

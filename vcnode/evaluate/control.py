@@ -291,8 +291,10 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
 
         check_writable(cfg.outcomes)  # DatasetError (a ValueError) before any work
     if "vcnode" in cfg.controllers:
-        _mpc_config(cfg)  # fail early on a bad option,
-        _predictor(cfg.model)  # and with the checkpoint's own message
+        from vcnode.mpc.embedding_shift import embedding_shift_for
+
+        mpc = _mpc_config(cfg)  # fail early on a bad option,
+        embedding_shift_for(_predictor(cfg.model), mpc.embedding_shift)  # with the checkpoint's own message, and on a missing calibration
     t_start = time.perf_counter()
     system = get_system(cfg.system)
     N = cfg.instances

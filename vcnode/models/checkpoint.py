@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 
 from vcnode.data.normalize import MinMaxNormalizer
 from vcnode.models.base import Model
+from vcnode.models.embedding_calibration import CalibrationError, EmbeddingCalibration, read_calibration
 from vcnode.models.registry import MODEL_KINDS, kind_of
 
 FORMAT = "vcnode-checkpoint"
@@ -53,6 +54,8 @@ class Loaded:
     normalizer: dict[str, Any]
     """``MinMaxNormalizer.to_dict()`` as saved"""
     card: dict[str, Any]
+    embedding_calibration: EmbeddingCalibration | None = None
+    """``embedding_calibration.json`` beside the weights, if any (:mod:`vcnode.models.embedding_calibration`)"""
 
     @property
     def kind(self) -> str:
@@ -204,7 +207,15 @@ def load_checkpoint(directory: str | Path) -> Loaded:
     except CheckpointError as exc:
         raise CheckpointError(f"{directory / CONFIG}: {exc}") from None
     model.float().eval()
-    return Loaded(model=model, config=config, normalizer=config["normalizer"], card=card)
+    calibration = None
+    embed_dim = getattr(model.config, "embed_dim", 0)
+    if embed_dim:
+        try:
+            calibration = read_calibration(directory, int(embed_dim))
+        except CalibrationError as exc:
+            raise CheckpointError(str(exc)) from None
+    return Loaded(model=model, config=config, normalizer=config["normalizer"], card=card,
+                  embedding_calibration=calibration)
 
 
 def _check_state(model: Model, tensors: dict[str, torch.Tensor], path: Path) -> None:

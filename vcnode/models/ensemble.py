@@ -68,7 +68,12 @@ class EnsemblePredictor:
             raise ValueError(f"z must end with an axis of size {self.latent_dim}; got {z.shape}")
         return [z[..., a:b] for a, b in zip(self.cuts[:-1], self.cuts[1:])]
 
-    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray) -> Identified:
+    #: an ensemble has no single embedding, so no calibration of it (see :mod:`vcnode.mpc.embedding_shift`)
+    embedding_calibration = None
+
+    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None) -> Identified:
+        if d_shift is not None:
+            raise ValueError("an ensemble's members have an embedding each: d_shift is not supported")
         ids = [m.identify(x_hist, u_hist) for m in self.members]
         batch = ids[0].A_d.shape[0]
         A = np.zeros((batch, self.latent_dim, self.latent_dim), dtype=np.float32)

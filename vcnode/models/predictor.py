@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch.func import jacrev, vmap
 
+from vcnode.models.base import identification_of
 from vcnode.models.checkpoint import Loaded, load_checkpoint, normalizers_from_dict
 from vcnode.models.layers import MLP
 
@@ -50,6 +51,8 @@ class Predictor:
         self.latent_dim = int(getattr(cfg, "latent_dim", 0))
         self.x_norm, self.u_norm = normalizers_from_dict(loaded.normalizer, self.obs_dim, self.action_dim)
         self.dt = loaded.dt
+        #: where the embedding sits held and swinging, if the checkpoint has it (:mod:`vcnode.models.embedding_calibration`)
+        self.embedding_calibration = loaded.embedding_calibration
 
     @classmethod
     def load(cls, directory) -> "Predictor":
@@ -73,10 +76,25 @@ class Predictor:
 
     # --- public ---------------------------------------------------------------------------
     @torch.no_grad()
-    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray) -> Identified:
-        """Identify from ``x_hist (B, N, dx)``, ``u_hist (B, N, du)`` raw (N = 30)."""
+    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None) -> Identified:
+        """Identify from ``x_hist (B, N, dx)``, ``u_hist (B, N, du)`` raw (N = 30).
+
+        ``d_shift (B, E)``: added to the posterior mean of the embedding before it becomes the
+        latent system (``d_mean`` in the result is the moved one); for models with an embedding
+        only (see :mod:`vcnode.mpc.embedding_shift`)."""
         x = self._x(x_hist, "x_hist", 3)
-        ident = self.model.identify(x, self._u(u_hist, "u_hist", x.shape[0]))
+        u = self._u(u_hist, "u_hist", x.shape[0])
+        if d_shift is None:
+            ident = self.model.identify(x, u)
+        else:
+            if not hasattr(self.model, "posterior") or not hasattr(self.model, "system"):
+                raise ValueError(f"d_shift needs a model with a dynamics embedding, not {type(self.model).__name__}")
+            mean, logvar = self.model.posterior(x, u)
+            shift = np.asarray(d_shift, dtype=np.float32)
+            if shift.shape != tuple(mean.shape):
+                raise ValueError(f"d_shift must be {tuple(mean.shape)}; got {shift.shape}")
+            d = mean + torch.as_tensor(shift)
+            ident = identification_of(self.model.system(d), d, logvar)
         u_min = torch.as_tensor(self.u_norm.min, dtype=torch.float32)
         u_scale = torch.as_tensor(self.u_norm.scale, dtype=torch.float32)
         b_raw = ident.B_d / u_scale

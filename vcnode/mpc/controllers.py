@@ -123,6 +123,20 @@ At every control step, for each instance:
    pendulums the model identifies as light (:mod:`vcnode.mpc.heaviness`, from the episode's
    first window): seed 606 0.972 / 0.977 / -289 (gym) and 0.941 / 0.959 / -366 (down), the
    light pendulums' return from hanging down back to the unscaled controller's.
+   **Embedding shift on the swing** (the default since 2026-12-21: ``embedding_shift=0.1``,
+   :mod:`vcnode.mpc.embedding_shift`). Step 1 identifies the instances whose window ends more
+   than 0.2 rad from upright from their embedding moved by a tenth of the way from where the
+   model's swing windows sit on average to where its held windows do (the model's
+   ``embedding_calibration.json``, ``vcnode-app calibrate``). On the windows of
+   energy-shaping episodes it lowered the swings' 16-step angle error from hanging down from
+   0.261 to 0.155 rad. On 1000 development instances, paired against the previous default
+   (CaDM / strict / return): seed 707 gym 0.976 / 0.978 / -288.9 to 0.973 / 0.977 / -283.1,
+   down 0.929 / 0.966 / -377.0 to 0.938 / 0.969 / -370.8; seed 808 down 0.924 / 0.951 /
+   -377.6 to 0.928 / 0.951 / -371.1. The paired return gain was +5.8, +6.2 and +6.5 (standard
+   errors 1.3-1.4); the success changes are within the runs' churn. Shrinking the embedding
+   towards the mean of all windows instead (``d = c + 0.9 (d - c)``) was a tie or worse (seed
+   707 gym 0.974 / 0.968 / -289.3, down 0.934 / 0.958 / -375.6), also when applied on the
+   swing only (0.970 / 0.969 / -289.3 and 0.935 / 0.960 / -375.6).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -156,6 +170,7 @@ from typing import Protocol
 
 import numpy as np
 
+from vcnode.mpc.embedding_shift import embedding_shift_for
 from vcnode.mpc.cost import LatentCost, decoded_target, latent_box, lift_cost, round_trip_target
 from vcnode.mpc.heaviness import identified_gravity_torque
 from vcnode.mpc.qp import LatentQP, QPSettings
@@ -167,7 +182,7 @@ class IdentifyingModel(Protocol):
 
     latent_dim: int
 
-    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray): ...
+    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None): ...
 
     def encode(self, x: np.ndarray) -> np.ndarray: ...
 
@@ -272,8 +287,15 @@ class LatentMPCConfig:
     swing_torque_min_cos: float = 0.0
     #: ... and only for the instances whose identified gravity torque (N·m; the model's own
     #: one-step response at horizontal, :func:`vcnode.mpc.heaviness.identified_gravity_torque`,
-    #: from the episode's first window) is at least this (0: whatever the weight)
+    #: from the episode's first window, as the planner identifies it: with ``embedding_shift``
+    #: on, shifted; 3.2 was chosen without the shift) is at least this (0: whatever the weight)
     swing_torque_min_gravity: float = 0.0
+    #: embedding shift on the swing: for instances whose window's last observation has cos θ
+    #: at most the calibration's ``max_cos`` (away from upright), the identified embedding is
+    #: moved by this fraction of ``held - away``, the way it moves from a swing to a hold
+    #: (:mod:`vcnode.mpc.embedding_shift`; needs the model's ``embedding_calibration.json``).
+    #: 0: off. The default since 2026-12-21, see the module docstring
+    embedding_shift: float = 0.1
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -305,6 +327,8 @@ class LatentMPCConfig:
             raise ValueError(f"speed_weight must be positive, got {self.speed_weight}")
         if not self.swing_torque_scale > 0:
             raise ValueError(f"swing_torque_scale must be positive, got {self.swing_torque_scale}")
+        if not np.isfinite(self.embedding_shift):
+            raise ValueError(f"embedding_shift must be finite, got {self.embedding_shift}")
         if not self.swing_torque_min_gravity >= 0:
             raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
@@ -377,6 +401,8 @@ class LatentMPCController:
         self.qp = LatentQP(self.nz, self.nu, cfg.horizon, cfg.u_low, cfg.u_high, settings=cfg.qp)
         self.z_bounds = latent_box(model) if cfg.state_bounds else (None, None)
         self.planner = SQPPlanner(model, self.cost, self.qp, cfg, self.z_bounds)
+        #: (E,) -> d_shift for identify, or None when ``embedding_shift`` is 0
+        self.shift = embedding_shift_for(model, cfg.embedding_shift)
         #: zero of the Gauss–Newton residual, see :func:`vcnode.mpc.cost.decoded_target`
         self.gn_target = decoded_target(model)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
@@ -431,7 +457,10 @@ class LatentMPCController:
             o = np.full((E, nz), np.nan)
             z0 = np.full((E, nz), np.nan)
             if ok.any():
-                ident = self.model.identify(xh[ok], uh[ok])
+                if self.shift is None:
+                    ident = self.model.identify(xh[ok], uh[ok])
+                else:
+                    ident = self.model.identify(xh[ok], uh[ok], d_shift=self.shift(xh[ok]))
                 A[ok] = np.asarray(ident.A_d, dtype=np.float64)
                 B[ok] = np.asarray(ident.B_d, dtype=np.float64)
                 o[ok] = np.asarray(ident.o_d, dtype=np.float64)

@@ -1,0 +1,152 @@
+"""The embedding calibration (its file, its measurement, ``vcnode-app calibrate``) and the latent
+MPC's ``embedding_shift``: swing windows are identified from the moved embedding, held ones
+from the encoder's own."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from vcnode.evaluate.embedding_calibration import calibrate_embedding
+from vcnode.models.checkpoint import CheckpointError, load_checkpoint
+from vcnode.models.embedding_calibration import CALIBRATION, EmbeddingCalibration, read_calibration, write_calibration
+from vcnode.models.predictor import Predictor
+from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+from vcnode.mpc.embedding_shift import embedding_shift_for
+from vcnode.systems import get_system
+
+from test_controllers import SHIPPED_MODEL, shipped_predictor
+from test_multi_start import windows  # noqa: F401 - the shared fixture: 8 pumped pendulums' windows
+
+torch.set_num_threads(1)
+
+
+def test_a_zero_shift_identifies_as_before_and_a_shift_moves_the_embedding(windows):
+    model, A, B, o, z0, xh, uh, obs = windows
+    plain = model.identify(xh, uh)
+    zero = model.identify(xh, uh, d_shift=np.zeros_like(plain.d_mean))
+    np.testing.assert_array_equal(zero.A_d, plain.A_d)
+    np.testing.assert_array_equal(zero.B_d, plain.B_d)
+    step = np.zeros_like(plain.d_mean)
+    step[::2] = model.embedding_calibration.direction * 0.1
+    moved = model.identify(xh, uh, d_shift=step)
+    np.testing.assert_allclose(moved.d_mean, plain.d_mean + step, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(moved.A_d[1::2], plain.A_d[1::2])  # rows without a shift are untouched
+    assert np.abs(moved.A_d[::2] - plain.A_d[::2]).max() > 1e-4
+    with pytest.raises(ValueError, match="d_shift must be"):
+        model.identify(xh, uh, d_shift=step[:, :3])
+
+
+def test_the_shift_goes_to_the_windows_that_end_away_from_upright():
+    model = shipped_predictor()
+    cal = model.embedding_calibration
+    shift = embedding_shift_for(model, 0.25)
+    xh = np.zeros((3, 30, 3))
+    xh[:, -1, 0] = [1.0, cal.max_cos, -0.5]  # upright, at the threshold, below horizontal
+    d = shift(xh)
+    assert d.dtype == np.float32 and d.shape == (3, len(cal.held))
+    np.testing.assert_array_equal(d[0], 0.0)
+    np.testing.assert_allclose(d[1], 0.25 * (cal.held - cal.away), rtol=1e-6)
+    np.testing.assert_array_equal(d[1], d[2])
+    assert embedding_shift_for(model, 0.0) is None
+
+
+def test_the_controller_plans_swinging_instances_on_the_moved_embedding(windows):
+    model, A, B, o, z0, xh, uh, obs = windows
+    away = xh[:, -1, 0] <= model.embedding_calibration.max_cos
+    assert away.any()
+    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", swing_torque_scale=1.0)
+    _, info = LatentMPCController(model, LatentMPCConfig(embedding_shift=0.1, **fixed)).act_batch(xh, uh, obs)
+    moved = model.identify(xh, uh, d_shift=embedding_shift_for(model, 0.1)(xh))
+    Am, Bm, om = (np.asarray(m, dtype=np.float64) for m in (moved.A_d, moved.B_d, moved.o_d))
+    from vcnode.mpc.sqp import rollout
+
+    np.testing.assert_allclose(info.z_pred, rollout(Am, Bm, om, z0, info.plan), rtol=1e-9, atol=1e-9)
+    assert not np.allclose(rollout(A, B, o, z0, info.plan)[away], info.z_pred[away], atol=1e-3)
+
+
+def test_a_model_without_a_calibration_refuses_the_shift_clearly(tmp_path):
+    bare = tmp_path / "bare"
+    shutil.copytree(SHIPPED_MODEL, bare)
+    (bare / CALIBRATION).unlink()
+    model = Predictor(load_checkpoint(bare))
+    assert model.embedding_calibration is None
+    with pytest.raises(ValueError, match="vcnode-app calibrate"):
+        LatentMPCController(model, LatentMPCConfig(embedding_shift=0.1))
+    LatentMPCController(model, LatentMPCConfig(embedding_shift=0.0))  # off: nothing needed
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"),
+    (json.dumps({"format": "something-else"}), "not an embedding calibration"),
+    (json.dumps({"format": "vcnode-embedding-calibration", "held": [0.0] * 3, "away": [0.0] * 16, "max_cos": 0.98}),
+     "'held' must be a list of 16"),
+    (json.dumps({"format": "vcnode-embedding-calibration", "held": [0.0] * 16, "away": [float("nan")] * 16,
+                 "max_cos": 0.98}), "'away' must be a list of 16 finite"),
+    (json.dumps({"format": "vcnode-embedding-calibration", "held": [0.0] * 16, "away": [0.0] * 16, "max_cos": 3}),
+     "'max_cos' must be"),
+])
+def test_a_bad_calibration_file_fails_the_checkpoint_load_with_its_reason(tmp_path, content, message):
+    bad = tmp_path / "bad"
+    shutil.copytree(SHIPPED_MODEL, bad)
+    (bad / CALIBRATION).write_text(content)
+    with pytest.raises(CheckpointError, match=message):
+        load_checkpoint(bad)
+
+
+def test_calibration_round_trips_through_its_file(tmp_path):
+    cal = EmbeddingCalibration(np.arange(4, dtype=np.float32) / 3, -np.ones(4, np.float32), 0.9, {"seed": 1})
+    write_calibration(tmp_path, cal)
+    back = read_calibration(tmp_path, 4)
+    np.testing.assert_array_equal(back.held, cal.held)
+    np.testing.assert_array_equal(back.away, cal.away)
+    assert back.max_cos == 0.9 and back.provenance == {"seed": 1}
+    assert read_calibration(tmp_path / "nowhere", 4) is None
+
+
+def test_the_shipped_calibration_is_what_its_recorded_command_measures():
+    shipped = shipped_predictor().embedding_calibration
+    p = shipped.provenance
+    assert p["command"].startswith("vcnode-app calibrate --model ")
+    again = calibrate_embedding(shipped_predictor(), get_system(p["system"]), instances=p["instances"], seed=p["seed"],
+                                max_cos=shipped.max_cos)
+    np.testing.assert_array_equal(again.held, shipped.held)
+    np.testing.assert_array_equal(again.away, shipped.away)
+    assert (again.provenance["windows_held"], again.provenance["windows_away"]) == (p["windows_held"], p["windows_away"])
+    assert p["windows_held"] > 0 and p["windows_away"] > 0
+    # held and swinging windows sit apart: the shift has a direction
+    assert np.linalg.norm(shipped.direction) > 1.0
+
+
+def test_calibrate_command_writes_the_file_and_refuses_bad_input(tmp_path):
+    from typer.testing import CliRunner
+
+    from app.cli import cli
+
+    target = tmp_path / "model"
+    shutil.copytree(SHIPPED_MODEL, target)
+    (target / CALIBRATION).unlink()
+    done = CliRunner().invoke(cli, ["calibrate", "--model", str(target), "--instances", "6", "--seed", "3"])
+    assert done.exit_code == 0, done.output
+    cal = Predictor(load_checkpoint(target)).embedding_calibration
+    assert cal is not None and cal.provenance["instances"] == 6 and cal.provenance["seed"] == 3
+    assert np.all(np.isfinite(cal.held)) and np.all(np.isfinite(cal.away))
+    for args, message in ((["--model", str(tmp_path / "missing")], "checkpoint directory not found"),
+                          (["--model", str(target), "--system", "cartpole"], "not a pendulum system")):
+        done = CliRunner().invoke(cli, ["calibrate", "--instances", "2", *args])
+        assert done.exit_code == 1, (args, done.output)
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
+
+
+def test_the_default_shifts_a_tenth_of_the_way_and_the_setting_is_checked():
+    from vcnode.mpc.controllers import mpc_config
+
+    assert LatentMPCConfig().embedding_shift == 0.1
+    assert shipped_predictor().embedding_calibration.max_cos == 0.98  # away: more than 0.2 rad from upright
+    assert mpc_config({"embedding_shift": 0}).embedding_shift == 0.0
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="embedding_shift"):
+            mpc_config({"embedding_shift": bad})

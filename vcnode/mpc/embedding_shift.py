@@ -1,0 +1,49 @@
+"""Move the identified embedding on the swing towards where it sits when the pendulum is held.
+
+The dynamics encoder reads each 30-step window into an embedding ``d``, and the heads make it
+a *local* linear latent system. A model's calibration
+(:mod:`vcnode.models.embedding_calibration`, measured by ``vcnode-app calibrate``) holds the
+mean embedding of windows that end near upright (``held``) and of the others (``away``). With
+``LatentMPCConfig.embedding_shift = s``, the controller identifies the instances whose
+window's last observation has cos θ at most the calibration's ``max_cos`` (0.98) from
+``d_mean + s · (held - away)`` instead of ``d_mean``; held ones are untouched.
+
+Why: on the windows of energy-shaping episodes (300 pendulums, seed 909, hanging down; the
+calibration from seed 910) the swing windows' 16-step angle error (the model identified from the
+window, rolled out under the torques that followed) was 0.261 rad; with s = 0.1 it was 0.155,
+and 0.139 for the heavy pendulums (m·g·l/2 ≥ 6 N·m) against 0.223. From Gymnasium's starts
+it did not help (0.282 against 0.291). The shift is a constant correction of a bias that the
+encoder shows on swings; it uses no true parameter of the instance and the planner still plans
+with the learned model alone. See the README ("Measured") for what it does in closed loop.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+
+def embedding_shift_for(model, fraction: float) -> Callable[[np.ndarray], np.ndarray] | None:
+    """For ``fraction`` ≠ 0: a function of the windows ``x_hist (E, N, 3)`` (raw pendulum
+    observations ``(cos θ, sin θ, θ̇)``) that returns each one's ``d_shift (E, emb)`` (float32;
+    ``fraction · (held - away)`` where the window's last cos θ is at most ``max_cos``, else 0).
+    None for 0. ``ValueError`` when the model has no embedding calibration."""
+    if fraction == 0:
+        return None
+    calibration = getattr(model, "embedding_calibration", None)
+    if calibration is None:
+        raise ValueError(
+            "embedding_shift needs the model's embedding calibration (embedding_calibration.json beside its "
+            "weights: `vcnode-app calibrate --model DIR`), or set embedding_shift=0")
+    step = (calibration.direction * np.float32(fraction)).astype(np.float32)
+    max_cos = calibration.max_cos
+
+    def shift(x_hist: np.ndarray) -> np.ndarray:
+        away = np.asarray(x_hist)[:, -1, 0] <= max_cos
+        return np.where(away[:, None], step[None, :], np.float32(0.0)).astype(np.float32)
+
+    return shift
+
+
+__all__ = ["embedding_shift_for"]
