@@ -54,7 +54,8 @@ def _chatter(ep):
 
 @pytest.fixture(scope="module")
 def previous():
-    """The model the move weight was tuned on (``ft1``), loaded once."""
+    """The model the move weight was tuned on (``ft1``), loaded once; it has no embedding
+    calibration, so its controllers run with ``embedding_shift=0``."""
     return Predictor.load(PREVIOUS_MODEL)
 
 
@@ -62,9 +63,9 @@ def test_held_move_suppression_stops_the_chatter_of_short_light_pendulums(previo
     """With the model the weight was tuned on (``ft1``) the learned MPC holds the two short
     pendulums near upright with torques that flip between about ±2 N·m every step; with the
     suppression (weight 0.01, chatter gate 2 N·m) the torque settles and the strict rule passes."""
-    free = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.0))
+    free = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.0, embedding_shift=0.0))
     assert np.all(_chatter(free) > 1.0), _chatter(free)
-    held = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0))
+    held = _from_hanging_down(previous, LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0, embedding_shift=0.0))
     assert np.all(_chatter(held) < 0.1), _chatter(held)
     assert np.all(np.abs(held.theta[:, -50:]) < 0.1) and np.all(np.abs(held.state[:, -50:, 1]) < 0.5)
 
@@ -85,7 +86,7 @@ def test_the_chatter_gate_switches_on_with_chatter_and_latches_while_held(previo
     stays on while the instance is held (a gate that let go would let the chatter return),
     and is off again once it leaves the held region; in closed loop (``ft1``) the short
     pendulum is held still."""
-    cfg = LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0)
+    cfg = LatentMPCConfig(held_move_weight=0.01, held_move_chatter=2.0, embedding_shift=0.0)
     ctrl = LatentMPCController(shipped_predictor(), cfg)
     th = np.full(30, 0.02)
     held_obs = np.stack([np.cos(th), np.sin(th), np.zeros(30)], axis=1)[None]  # (1, 30, 3), held near upright
