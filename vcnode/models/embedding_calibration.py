@@ -3,13 +3,13 @@
 ``embedding_calibration.json`` beside a checkpoint's weights (optional) holds two mean
 posterior embeddings, each ``(E,)`` with E the model's ``embed_dim``:
 
-- ``held``: the mean of ``d_mean`` over context windows whose last observation is near
-  upright (cos θ above ``max_cos``);
+- ``held``: the mean of ``d_mean`` over context windows after which the pendulum is near
+  upright (the observation that follows the window, cos θ above ``max_cos``);
 - ``away``: the mean over the other windows;
 
 and ``max_cos`` itself and ``provenance`` (how they were measured: command, seed, instances,
-window counts). :mod:`vcnode.mpc.embedding_shift` measures them and uses
-``direction = held - away``. The file is plain JSON (no pickle); a malformed or foreign one
+window counts). :mod:`vcnode.evaluate.embedding_calibration` measures them;
+:mod:`vcnode.mpc.embedding_shift` uses ``direction = held - away``. The file is plain JSON (no pickle); a malformed or foreign one
 raises :class:`vcnode.models.checkpoint.CheckpointError` naming the file and the problem.
 """
 
