@@ -401,7 +401,7 @@ class LatentMPCController:
         self.qp = LatentQP(self.nz, self.nu, cfg.horizon, cfg.u_low, cfg.u_high, settings=cfg.qp)
         self.z_bounds = latent_box(model) if cfg.state_bounds else (None, None)
         self.planner = SQPPlanner(model, self.cost, self.qp, cfg, self.z_bounds)
-        #: (E,) -> d_shift for identify, or None when ``embedding_shift`` is 0
+        #: windows ``x_hist (E, N, 3)`` -> ``d_shift (E, emb)`` for identify; None when ``embedding_shift`` is 0
         self.shift = embedding_shift_for(model, cfg.embedding_shift)
         #: zero of the Gauss–Newton residual, see :func:`vcnode.mpc.cost.decoded_target`
         self.gn_target = decoded_target(model)
