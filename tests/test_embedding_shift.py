@@ -150,3 +150,25 @@ def test_the_default_shifts_a_tenth_of_the_way_and_the_setting_is_checked():
     for bad in (float("nan"), float("inf")):
         with pytest.raises(ValueError, match="embedding_shift"):
             mpc_config({"embedding_shift": bad})
+
+
+def test_the_explorer_runs_a_calibrated_model_with_the_shift_and_an_uncalibrated_one_without(tmp_path):
+    from vcnode.scenario import MPC_HORIZON, run_mpc
+    from vcnode.systems.mujoco_pendulum import MujocoPendulumSim
+
+    bare = tmp_path / "bare"
+    shutil.copytree(SHIPPED_MODEL, bare)
+    (bare / CALIBRATION).unlink()
+    calibrated, uncalibrated = shipped_predictor(), Predictor(load_checkpoint(bare))
+    params = dict(g=10.0, m=1.3, l=1.2, seed=2, steps=40)  # 30 excitation steps, 10 swinging MPC steps
+
+    def explicit(model, shift):
+        return LatentMPCController(model, LatentMPCConfig(horizon=MPC_HORIZON, embedding_shift=shift))
+
+    default_on = run_mpc(calibrated, MujocoPendulumSim(), **params)
+    default_off = run_mpc(uncalibrated, MujocoPendulumSim(), **params)  # no error: the shift is left off
+    shifted = run_mpc(calibrated, MujocoPendulumSim(), controller=explicit(calibrated, 0.1), **params)
+    unshifted = run_mpc(calibrated, MujocoPendulumSim(), controller=explicit(calibrated, 0.0), **params)
+    np.testing.assert_array_equal(default_on.torques, shifted.torques)
+    np.testing.assert_array_equal(default_off.torques, unshifted.torques)
+    assert np.abs(default_on.torques[30:] - default_off.torques[30:]).max() > 1e-3
