@@ -53,6 +53,23 @@ def test_the_shift_goes_to_the_windows_that_end_away_from_upright():
     assert embedding_shift_for(model, 0.0) is None
 
 
+def test_a_window_that_ends_at_rest_near_upright_is_not_shifted():
+    model = shipped_predictor()
+    cal = model.embedding_calibration
+    xh = np.zeros((4, 30, 3))
+    xh[:, -1, 0] = [0.95, 0.95, 0.85, cal.max_cos + 0.01]  # all but the last outside max_cos
+    xh[:, -1, 2] = [0.3, -1.0, 0.0, 0.0]  # rad/s
+    assert np.all(embedding_shift_for(model, 0.2)(xh)[:3] != 0)  # by default only the angle decides
+    d = embedding_shift_for(model, 0.2, rest_speed=0.5, rest_min_cos=0.9)(xh)
+    np.testing.assert_array_equal(d[0], 0.0)  # at rest near upright: held
+    np.testing.assert_allclose(d[1], 0.2 * cal.direction, rtol=1e-6)  # moving: a swing
+    np.testing.assert_allclose(d[2], 0.2 * cal.direction, rtol=1e-6)  # at rest but low (cos 0.85): a swing
+    np.testing.assert_array_equal(d[3], 0.0)
+    for bad in ({"embedding_shift_rest_speed": -0.1}, {"embedding_shift_rest_cos": 1.5}):
+        with pytest.raises(ValueError, match="embedding_shift_rest"):
+            LatentMPCConfig(**bad)
+
+
 def test_the_controller_plans_swinging_instances_on_the_moved_embedding(windows):
     model, A, B, o, z0, xh, uh, obs = windows
     away = xh[:, -1, 0] <= model.embedding_calibration.max_cos

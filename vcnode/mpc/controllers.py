@@ -296,6 +296,11 @@ class LatentMPCConfig:
     #: (:mod:`vcnode.mpc.embedding_shift`; needs the model's ``embedding_calibration.json``).
     #: 0: off. The default since 2026-12-21, see the module docstring
     embedding_shift: float = 0.1
+    #: ... not for windows that end at rest near upright: cos θ at least
+    #: ``embedding_shift_rest_cos`` and |θ̇| at most this (rad/s; 0: off)
+    embedding_shift_rest_speed: float = 0.0
+    #: ... (cos θ)
+    embedding_shift_rest_cos: float = 0.9
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -329,6 +334,9 @@ class LatentMPCConfig:
             raise ValueError(f"swing_torque_scale must be positive, got {self.swing_torque_scale}")
         if not np.isfinite(self.embedding_shift):
             raise ValueError(f"embedding_shift must be finite, got {self.embedding_shift}")
+        if not (self.embedding_shift_rest_speed >= 0 and -1 <= self.embedding_shift_rest_cos <= 1):
+            raise ValueError(f"embedding_shift_rest_speed must be at least 0 and embedding_shift_rest_cos in [-1, 1], "
+                             f"got {self.embedding_shift_rest_speed}, {self.embedding_shift_rest_cos}")
         if not self.swing_torque_min_gravity >= 0:
             raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
@@ -402,7 +410,8 @@ class LatentMPCController:
         self.z_bounds = latent_box(model) if cfg.state_bounds else (None, None)
         self.planner = SQPPlanner(model, self.cost, self.qp, cfg, self.z_bounds)
         #: windows ``x_hist (E, N, 3)`` -> ``d_shift (E, emb)`` for identify; None when ``embedding_shift`` is 0
-        self.shift = embedding_shift_for(model, cfg.embedding_shift)
+        self.shift = embedding_shift_for(model, cfg.embedding_shift, cfg.embedding_shift_rest_speed,
+                                         cfg.embedding_shift_rest_cos)
         #: zero of the Gauss–Newton residual, see :func:`vcnode.mpc.cost.decoded_target`
         self.gn_target = decoded_target(model)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
