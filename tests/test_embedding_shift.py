@@ -75,8 +75,10 @@ def test_the_controller_plans_swinging_instances_on_the_moved_embedding(windows)
     away = xh[:, -1, 0] <= model.embedding_calibration.max_cos
     assert away.any()
     fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", swing_torque_scale=1.0)
-    _, info = LatentMPCController(model, LatentMPCConfig(embedding_shift=0.1, **fixed)).act_batch(xh, uh, obs)
-    moved = model.identify(xh, uh, d_shift=embedding_shift_for(model, 0.1)(xh))
+    cfg = LatentMPCConfig(**fixed)  # the default shift, with its rest exemption
+    _, info = LatentMPCController(model, cfg).act_batch(xh, uh, obs)
+    shift = embedding_shift_for(model, cfg.embedding_shift, cfg.embedding_shift_rest_speed, cfg.embedding_shift_rest_cos)
+    moved = model.identify(xh, uh, d_shift=shift(xh))
     Am, Bm, om = (np.asarray(m, dtype=np.float64) for m in (moved.A_d, moved.B_d, moved.o_d))
     from vcnode.mpc.sqp import rollout
 
@@ -158,10 +160,11 @@ def test_calibrate_command_writes_the_file_and_refuses_bad_input(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
 
 
-def test_the_default_shifts_a_tenth_of_the_way_and_the_setting_is_checked():
+def test_the_default_shifts_a_fifth_of_the_way_except_at_rest_and_the_setting_is_checked():
     from vcnode.mpc.controllers import mpc_config
 
-    assert LatentMPCConfig().embedding_shift == 0.1
+    default = LatentMPCConfig()
+    assert (default.embedding_shift, default.embedding_shift_rest_speed, default.embedding_shift_rest_cos) == (0.2, 0.5, 0.9)
     assert shipped_predictor().embedding_calibration.max_cos == 0.98  # away: more than 0.2 rad from upright
     assert mpc_config({"embedding_shift": 0}).embedding_shift == 0.0
     for bad in (float("nan"), float("inf")):
@@ -184,7 +187,7 @@ def test_the_explorer_runs_a_calibrated_model_with_the_shift_and_an_uncalibrated
 
     default_on = run_mpc(calibrated, MujocoPendulumSim(), **params)
     default_off = run_mpc(uncalibrated, MujocoPendulumSim(), **params)  # no error: the shift is left off
-    shifted = run_mpc(calibrated, MujocoPendulumSim(), controller=explicit(calibrated, 0.1), **params)
+    shifted = run_mpc(calibrated, MujocoPendulumSim(), controller=explicit(calibrated, 0.2), **params)
     unshifted = run_mpc(calibrated, MujocoPendulumSim(), controller=explicit(calibrated, 0.0), **params)
     np.testing.assert_array_equal(default_on.torques, shifted.torques)
     np.testing.assert_array_equal(default_off.torques, unshifted.torques)

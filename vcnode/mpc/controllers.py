@@ -123,9 +123,10 @@ At every control step, for each instance:
    pendulums the model identifies as light (:mod:`vcnode.mpc.heaviness`, from the episode's
    first window): seed 606 0.972 / 0.977 / -289 (gym) and 0.941 / 0.959 / -366 (down), the
    light pendulums' return from hanging down back to the unscaled controller's.
-   **Embedding shift on the swing** (the default since 2026-12-21: ``embedding_shift=0.1``,
+   **Embedding shift on the swing** (since 2026-12-21; ``embedding_shift=0.2`` with
+   ``embedding_shift_rest_speed=0.5`` the default since 2026-12-22, 0.1 before,
    :mod:`vcnode.mpc.embedding_shift`). Step 1 identifies the instances whose window ends more
-   than 0.2 rad from upright from their embedding moved by a tenth of the way from where the
+   than 0.2 rad from upright from their embedding moved by a fifth (first a tenth) of the way from where the
    model's swing windows sit on average to where its held windows do (the model's
    ``embedding_calibration.json``, ``vcnode-app calibrate``). On the windows of
    energy-shaping episodes it lowered the swings' 16-step angle error from hanging down from
@@ -136,7 +137,16 @@ At every control step, for each instance:
    errors 1.3-1.4); the success changes are within the runs' churn. Shrinking the embedding
    towards the mean of all windows instead (``d = c + 0.9 (d - c)``) was a tie or worse (seed
    707 gym 0.974 / 0.968 / -289.3, down 0.934 / 0.958 / -375.6), also when applied on the
-   swing only (0.970 / 0.969 / -289.3 and 0.935 / 0.960 / -375.6).
+   swing only (0.970 / 0.969 / -289.3 and 0.935 / 0.960 / -375.6). A fifth of the way (0.2)
+   then helped the 4-8 N·m pendulums from hanging down (seed 707, CaDM 0.858 to 0.918) but
+   stopped some from Gymnasium's starts at rest 0.21-0.24 rad from upright, just outside
+   the shift's region (strict 0.977 to 0.961). Leaving the windows that end at rest near
+   upright (cos θ ≥ 0.9, |θ̇| ≤ 0.5 rad/s) unshifted removed most of that; against 0.1:
+   seed 707 down 0.938 / 0.969 / -370.8 to 0.951 / 0.971 / -368.9, gym 0.973 / 0.977 /
+   -283.1 to 0.971 / 0.971 / -282.9; fresh seed 808 down 0.928 / 0.956 / -371.1 to 0.943 /
+   0.956 / -366.1 (paired return +1.9, +0.1, +5.0; standard errors 1.2-1.5). The 8+ N·m
+   pendulums still do worse with the larger shift (seed 707 CaDM down 0.782 to 0.750, gym
+   0.903 to 0.863). See the README (Measured) for N = 10,000.
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -295,10 +305,11 @@ class LatentMPCConfig:
     #: moved by this fraction of ``held - away``, the way it moves from a swing to a hold
     #: (:mod:`vcnode.mpc.embedding_shift`; needs the model's ``embedding_calibration.json``).
     #: 0: off. The default since 2026-12-21, see the module docstring
-    embedding_shift: float = 0.1
+    embedding_shift: float = 0.2
     #: ... not for windows that end at rest near upright: cos θ at least
-    #: ``embedding_shift_rest_cos`` and |θ̇| at most this (rad/s; 0: off)
-    embedding_shift_rest_speed: float = 0.0
+    #: ``embedding_shift_rest_cos`` and |θ̇| at most this (rad/s; 0: off). With 0.2 and no
+    #: exemption, pendulums stopped at 0.21-0.24 rad, just outside the shift's boundary
+    embedding_shift_rest_speed: float = 0.5
     #: ... (cos θ)
     embedding_shift_rest_cos: float = 0.9
     #: bound the latent states by the encoder's range over admissible states

@@ -15,6 +15,11 @@ and 0.139 for the heavy pendulums (m·g·l/2 ≥ 6 N·m) against 0.223. From Gym
 it did not help (0.282 against 0.291). The shift is a constant correction of a bias that the
 encoder shows on swings; it uses no true parameter of the instance and the planner still plans
 with the learned model alone. See the README ("Measured") for what it does in closed loop.
+
+The controller's default moves a fifth of the way (``s = 0.2``) and leaves windows that end
+*at rest near upright* unshifted (``rest_speed``): with 0.2 and no such exemption, pendulums
+came to rest 0.21-0.24 rad from upright, just outside ``max_cos``, where the shifted model
+held them; the offset correction and integral action (inside ``max_cos`` only) never saw them.
 """
 
 from __future__ import annotations
