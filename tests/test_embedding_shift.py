@@ -86,6 +86,31 @@ def test_the_controller_plans_swinging_instances_on_the_moved_embedding(windows)
     assert not np.allclose(rollout(A, B, o, z0, info.plan)[away], info.z_pred[away], atol=1e-3)
 
 
+def test_instances_identified_as_heavy_are_shifted_by_the_heavy_fraction(windows):
+    from vcnode.mpc.heaviness import identified_gravity_torque
+
+    model, A, B, o, z0, xh, uh, obs = windows
+    fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", swing_torque_scale=1.0)
+    light, heavy = (LatentMPCController(model, LatentMPCConfig(embedding_shift=s, **fixed)).act_batch(xh, uh, obs)[1]
+                    for s in (0.2, 0.1))
+    first = model.identify(xh, uh, d_shift=embedding_shift_for(model, 0.1, 0.5, 0.9)(xh))  # how the gate weighs them
+    weight = identified_gravity_torque(model, first.A_d, first.B_d, first.o_d)
+    threshold = float(np.median(weight))
+    gated = LatentMPCController(model, LatentMPCConfig(embedding_shift=0.2, embedding_shift_heavy=0.1,
+                                                       embedding_shift_heavy_gravity=threshold, **fixed))
+    _, info = gated.act_batch(xh, uh, obs)
+    np.testing.assert_allclose(gated.weight, weight, rtol=1e-5)
+    is_heavy = weight >= threshold
+    assert 0 < is_heavy.sum() < len(is_heavy)
+    # (the SQP turns float32 rounding of a differently batched identification into ~1e-3 N·m)
+    expected = np.where(is_heavy[:, None, None], heavy.plan, light.plan)
+    np.testing.assert_allclose(info.plan, expected, atol=0.02)
+    apart = np.abs(light.plan - heavy.plan).max(axis=(1, 2)) > 0.1  # where the two fractions plan differently
+    assert (apart & is_heavy).any() and (apart & ~is_heavy).any()
+    with pytest.raises(ValueError, match="embedding_shift_heavy"):
+        LatentMPCConfig(embedding_shift_heavy_gravity=-1.0)
+
+
 def test_a_model_without_a_calibration_refuses_the_shift_clearly(tmp_path):
     bare = tmp_path / "bare"
     shutil.copytree(SHIPPED_MODEL, bare)

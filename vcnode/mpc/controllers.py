@@ -312,6 +312,14 @@ class LatentMPCConfig:
     embedding_shift_rest_speed: float = 0.5
     #: ... (cos θ)
     embedding_shift_rest_cos: float = 0.9
+    #: ... but by ``embedding_shift_heavy`` instead for the instances whose identified gravity
+    #: torque (N·m, :func:`vcnode.mpc.heaviness.identified_gravity_torque`, from the episode's
+    #: first window identified with the ``embedding_shift_heavy`` shift) is at least this
+    #: (0: off, every instance gets ``embedding_shift``). With it on, ``swing_torque_min_gravity``
+    #: reads the same weight
+    embedding_shift_heavy_gravity: float = 0.0
+    #: ... (fraction of ``held - away``)
+    embedding_shift_heavy: float = 0.1
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -348,6 +356,9 @@ class LatentMPCConfig:
         if not (self.embedding_shift_rest_speed >= 0 and -1 <= self.embedding_shift_rest_cos <= 1):
             raise ValueError(f"embedding_shift_rest_speed must be at least 0 and embedding_shift_rest_cos in [-1, 1], "
                              f"got {self.embedding_shift_rest_speed}, {self.embedding_shift_rest_cos}")
+        if not (np.isfinite(self.embedding_shift_heavy) and self.embedding_shift_heavy_gravity >= 0):
+            raise ValueError(f"embedding_shift_heavy must be finite and embedding_shift_heavy_gravity at least 0, got "
+                             f"{self.embedding_shift_heavy}, {self.embedding_shift_heavy_gravity}")
         if not self.swing_torque_min_gravity >= 0:
             raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
@@ -480,7 +491,8 @@ class LatentMPCController:
                 if self.shift is None:
                     ident = self.model.identify(xh[ok], uh[ok])
                 else:
-                    ident = self.model.identify(xh[ok], uh[ok], d_shift=self.shift(xh[ok]))
+                    fractions = self._shift_fractions(xh, uh, ok)
+                    ident = self.model.identify(xh[ok], uh[ok], d_shift=self.shift(xh[ok], fractions[ok]))
                 A[ok] = np.asarray(ident.A_d, dtype=np.float64)
                 B[ok] = np.asarray(ident.B_d, dtype=np.float64)
                 o[ok] = np.asarray(ident.o_d, dtype=np.float64)
@@ -623,6 +635,24 @@ class LatentMPCController:
         B = np.where(reuse[:, None, None], kB, B)
         o = np.where(reuse[:, None], ko, o)
         return A, B, o, reuse
+
+    def _shift_fractions(self, xh: np.ndarray, uh: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """``(E,)`` embedding-shift fraction of each instance (``embedding_shift``, or
+        ``embedding_shift_heavy`` for those identified as heavy; see
+        ``embedding_shift_heavy_gravity``). An instance without a weight yet (its first window,
+        ``ok``: finite) is identified once more, with the heavy shift, to read it."""
+        cfg = self.config
+        E = len(xh)
+        if cfg.embedding_shift_heavy_gravity <= 0:
+            return np.full(E, cfg.embedding_shift)
+        if self.weight is None or len(self.weight) != E:
+            self.weight = np.full(E, np.nan)
+        todo = np.isnan(self.weight) & ok
+        if todo.any():
+            heavy = np.full(int(todo.sum()), cfg.embedding_shift_heavy)
+            first = self.model.identify(xh[todo], uh[todo], d_shift=self.shift(xh[todo], heavy))
+            self.weight[todo] = identified_gravity_torque(self.model, first.A_d, first.B_d, first.o_d, cfg.u_high)
+        return np.where(self.weight >= cfg.embedding_shift_heavy_gravity, cfg.embedding_shift_heavy, cfg.embedding_shift)
 
     def _identified_weight(self, A: np.ndarray, B: np.ndarray, o: np.ndarray) -> np.ndarray:
         """``(E,)`` identified gravity torque (N·m) of each instance, from its first finite

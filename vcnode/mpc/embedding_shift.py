@@ -30,14 +30,15 @@ import numpy as np
 
 
 def embedding_shift_for(model, fraction: float, rest_speed: float = 0.0,
-                        rest_min_cos: float = 0.9) -> Callable[[np.ndarray], np.ndarray] | None:
-    """For ``fraction`` ≠ 0: a function of the windows ``x_hist (E, N, 3)`` (raw pendulum
-    observations ``(cos θ, sin θ, θ̇)``) that returns each one's ``d_shift (E, emb)`` (float32;
-    ``fraction · (held - away)`` where the window's last cos θ is at most ``max_cos``, else 0).
-    Windows whose last observation is *at rest near upright* (cos θ at least ``rest_min_cos``
-    and |θ̇| at most ``rest_speed``, rad/s; 0: none) are not shifted either: a pendulum
-    stopped just outside ``max_cos`` is held, not swinging. None for ``fraction`` 0.
-    ``ValueError`` when the model has no embedding calibration."""
+                        rest_min_cos: float = 0.9) -> Callable[..., np.ndarray] | None:
+    """For ``fraction`` ≠ 0: a function ``shift(x_hist, fractions=None)`` of the windows
+    ``x_hist (E, N, 3)`` (raw pendulum observations ``(cos θ, sin θ, θ̇)``) that returns each
+    one's ``d_shift (E, emb)`` (float32; ``fraction · (held - away)`` where the window's last
+    cos θ is at most ``max_cos``, else 0; ``fractions (E,)``, when given, replaces ``fraction``
+    window by window). Windows whose last observation is *at rest near upright* (cos θ at
+    least ``rest_min_cos`` and |θ̇| at most ``rest_speed``, rad/s; 0: none) are not shifted
+    either: a pendulum stopped just outside ``max_cos`` is held, not swinging. None for
+    ``fraction`` 0. ``ValueError`` when the model has no embedding calibration."""
     if fraction == 0:
         return None
     calibration = getattr(model, "embedding_calibration", None)
@@ -45,15 +46,16 @@ def embedding_shift_for(model, fraction: float, rest_speed: float = 0.0,
         raise ValueError(
             "embedding_shift needs the model's embedding calibration (embedding_calibration.json beside its "
             "weights: `vcnode-app calibrate --model DIR`), or set embedding_shift=0")
-    step = (calibration.direction * np.float32(fraction)).astype(np.float32)
+    direction = calibration.direction.astype(np.float32)
     max_cos = calibration.max_cos
 
-    def shift(x_hist: np.ndarray) -> np.ndarray:
+    def shift(x_hist: np.ndarray, fractions: np.ndarray | None = None) -> np.ndarray:
         last = np.asarray(x_hist)[:, -1]
         away = last[:, 0] <= max_cos
         if rest_speed > 0:
             away &= ~((last[:, 0] >= rest_min_cos) & (np.abs(last[:, -1]) <= rest_speed))
-        return np.where(away[:, None], step[None, :], np.float32(0.0)).astype(np.float32)
+        size = np.full(len(last), fraction) if fractions is None else np.asarray(fractions, dtype=np.float64)
+        return (np.where(away, size, 0.0).astype(np.float32)[:, None] * direction[None, :]).astype(np.float32)
 
     return shift
 
