@@ -146,7 +146,10 @@ At every control step, for each instance:
    -283.1 to 0.971 / 0.971 / -282.9; fresh seed 808 down 0.928 / 0.956 / -371.1 to 0.943 /
    0.956 / -366.1 (paired return +1.9, +0.1, +5.0; standard errors 1.2-1.5). The 8+ N·m
    pendulums still do worse with the larger shift (seed 707 CaDM down 0.782 to 0.750, gym
-   0.903 to 0.863). See the README (Measured) for N = 10,000.
+   0.903 to 0.863); opt-in, ``embedding_shift_heavy_gravity=4.8`` gives them 0.1 (seed 707 down
+   0.955 / 0.974 / -367.6, gym 0.976 / 0.976 / -280.7; seed 808 down 0.946 / 0.958 / -365.5).
+   At N = 10,000 (seed 0) against 0.1: down 93.6 / 95.8 % / -370.5 to 94.8 / 95.9 % / -367.9,
+   gym 97.5 / 97.0 % / -282.3 to 97.4 / 96.7 % / -281.3 (README, Measured).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
