@@ -143,7 +143,7 @@ At every control step, for each instance:
    the shift's region (strict 0.977 to 0.961). Leaving the windows that end at rest near
    upright (cos θ ≥ 0.9, |θ̇| ≤ 0.5 rad/s) unshifted removed most of that; against 0.1:
    seed 707 down 0.938 / 0.969 / -370.8 to 0.951 / 0.971 / -368.9, gym 0.973 / 0.977 /
-   -283.1 to 0.971 / 0.971 / -282.9; fresh seed 808 down 0.928 / 0.956 / -371.1 to 0.943 /
+   -283.1 to 0.971 / 0.971 / -282.9; fresh seed 808 down 0.928 / 0.951 / -371.1 to 0.943 /
    0.956 / -366.1 (paired return +1.9, +0.1, +5.0; standard errors 1.2-1.5). The 8+ N·m
    pendulums still do worse with the larger shift (seed 707 CaDM down 0.782 to 0.750, gym
    0.903 to 0.863); opt-in, ``embedding_shift_heavy_gravity=4.8`` gives them 0.1 (seed 707 down
@@ -307,7 +307,7 @@ class LatentMPCConfig:
     #: at most the calibration's ``max_cos`` (away from upright), the identified embedding is
     #: moved by this fraction of ``held - away``, the way it moves from a swing to a hold
     #: (:mod:`vcnode.mpc.embedding_shift`; needs the model's ``embedding_calibration.json``).
-    #: 0: off. The default since 2026-12-21, see the module docstring
+    #: 0: off. On by default since 2026-12-21 (0.1; 0.2 since 2026-12-22), see the module docstring
     embedding_shift: float = 0.2
     #: ... not for windows that end at rest near upright: cos θ at least
     #: ``embedding_shift_rest_cos`` and |θ̇| at most this (rad/s; 0: off). With 0.2 and no
