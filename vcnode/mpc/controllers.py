@@ -495,7 +495,8 @@ class LatentMPCController:
                     ident = self.model.identify(xh[ok], uh[ok])
                 else:
                     fractions = self._shift_fractions(xh, uh, ok)
-                    ident = self.model.identify(xh[ok], uh[ok], d_shift=self.shift(xh[ok], fractions[ok]))
+                    ident = self.model.identify(xh[ok], uh[ok], d_shift=self.shift(
+                        xh[ok], None if fractions is None else fractions[ok]))
                 A[ok] = np.asarray(ident.A_d, dtype=np.float64)
                 B[ok] = np.asarray(ident.B_d, dtype=np.float64)
                 o[ok] = np.asarray(ident.o_d, dtype=np.float64)
@@ -639,15 +640,16 @@ class LatentMPCController:
         o = np.where(reuse[:, None], ko, o)
         return A, B, o, reuse
 
-    def _shift_fractions(self, xh: np.ndarray, uh: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    def _shift_fractions(self, xh: np.ndarray, uh: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
         """``(E,)`` embedding-shift fraction of each instance (``embedding_shift``, or
         ``embedding_shift_heavy`` for those identified as heavy; see
-        ``embedding_shift_heavy_gravity``). An instance without a weight yet (its first window,
-        ``ok``: finite) is identified once more, with the heavy shift, to read it."""
+        ``embedding_shift_heavy_gravity``); None without the weight gate (every instance gets
+        ``embedding_shift``). An instance without a weight yet (its first window, ``ok``:
+        finite) is identified once more, with the heavy shift, to read it."""
         cfg = self.config
         E = len(xh)
         if cfg.embedding_shift_heavy_gravity <= 0:
-            return np.full(E, cfg.embedding_shift)
+            return None
         if self.weight is None or len(self.weight) != E:
             self.weight = np.full(E, np.nan)
         todo = np.isnan(self.weight) & ok

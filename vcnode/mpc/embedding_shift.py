@@ -55,7 +55,7 @@ def embedding_shift_for(model, fraction: float, rest_speed: float = 0.0,
         if rest_speed > 0:
             away &= ~((last[:, 0] >= rest_min_cos) & (np.abs(last[:, -1]) <= rest_speed))
         size = np.full(len(last), fraction) if fractions is None else np.asarray(fractions, dtype=np.float64)
-        return (np.where(away, size, 0.0).astype(np.float32)[:, None] * direction[None, :]).astype(np.float32)
+        return np.where(away, size, 0.0).astype(np.float32)[:, None] * direction[None, :]
 
     return shift
 
