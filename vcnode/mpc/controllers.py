@@ -150,6 +150,26 @@ At every control step, for each instance:
    0.955 / 0.974 / -367.6, gym 0.976 / 0.976 / -280.7; seed 808 down 0.946 / 0.958 / -365.5).
    At N = 10,000 (seed 0) against 0.1: down 93.6 / 95.8 % / -370.5 to 94.8 / 95.9 % / -367.9,
    gym 97.5 / 97.0 % / -282.3 to 97.4 / 96.7 % / -281.3 (README, Measured).
+   **Terminal energy term** (opt-in, ``terminal_energy_weight``, 0 by default): the planned
+   cost adds ``w · h(z_H)²``, the squared energy deficit of the plan's last decoded state
+   (``h = θ̇²/(2a) + cos θ - 1``, :func:`vcnode.mpc.cost.energy_deficit`, linearised and merged
+   into the Riccati terminal, :func:`vcnode.mpc.cost.add_energy_terminal`), for instances more
+   than 0.2 rad from upright (``terminal_energy_max_cos``). ``a`` is the gravity acceleration
+   the model identified from the episode's first window
+   (:func:`vcnode.mpc.heaviness.identified_gravity_acceleration`; from hanging down, 300
+   instances of seed 777, its ratio to the true ``3g/(2l)`` had median 0.98, 10th-90th
+   percentiles 0.86-1.03): a value past the horizon from the learned model alone. Why: a
+   swing of a 6-7 N·m pendulum that arrives a little short was given up by the planner (it
+   turned the torque round at θ ≈ -0.7 rad, θ̇ ≈ 0.5 rad/s, to start another swing) where
+   energy shaping with the true parameters, arriving with more energy (median deficit at
+   π/3 of -0.16 against -0.29), caught it. On 1000 development instances (CaDM / strict /
+   return) it was a tie: with weight 20 seed 707 down 0.951 / 0.971 / -368.9 to 0.952 / 0.968
+   / -369.0, gym 0.971 / 0.971 / -282.9 to 0.972 / 0.972 / -282.8; 50 down 0.955 / 0.971 /
+   -369.4. On top of the weight gate (50): seed 707 down 0.955 / 0.974 / -367.6 to 0.957 /
+   0.972 / -367.3, gym 0.976 / 0.976 / -280.7 to 0.974 / 0.976 / -281.9, seed 808 down 0.946
+   / 0.958 / -365.5 to 0.950 / 0.961 / -365.3: the 8+ N·m pendulums gained (CaDM 0.766 to
+   0.790 and 0.654 to 0.710 from hanging down), the 6-8 N·m ones lost a little (0.929 to 0.918,
+   0.920 to 0.909).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -185,7 +205,7 @@ import numpy as np
 
 from vcnode.mpc.embedding_shift import embedding_shift_for
 from vcnode.mpc.cost import LatentCost, decoded_target, latent_box, lift_cost, round_trip_target
-from vcnode.mpc.heaviness import identified_gravity_torque
+from vcnode.mpc.heaviness import identified_gravity_acceleration, identified_gravity_torque
 from vcnode.mpc.qp import LatentQP, QPSettings
 from vcnode.mpc.sqp import SQP_STARTS, SQPPlanner, no_plan, rollout
 
@@ -323,6 +343,16 @@ class LatentMPCConfig:
     embedding_shift_heavy_gravity: float = 0.0
     #: ... (fraction of ``held - away``)
     embedding_shift_heavy: float = 0.1
+    #: terminal energy term: the planned cost adds this times the squared energy deficit of the
+    #: plan's last state, ``h = θ̇²/(2a) + cos θ - 1`` of the decoded z_H
+    #: (:func:`vcnode.mpc.cost.energy_deficit`), with ``a`` the gravity acceleration the model
+    #: identified from the episode's first window
+    #: (:func:`vcnode.mpc.heaviness.identified_gravity_acceleration`): a value past the horizon
+    #: that rewards pumping energy, from the learned model alone. 0: off
+    terminal_energy_weight: float = 0.0
+    #: ... only for instances whose current cos θ is at most this (away from upright, where the
+    #: Riccati terminal alone catches the pendulum)
+    terminal_energy_max_cos: float = 0.98
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -362,6 +392,8 @@ class LatentMPCConfig:
         if not (np.isfinite(self.embedding_shift_heavy) and self.embedding_shift_heavy_gravity >= 0):
             raise ValueError(f"embedding_shift_heavy must be finite and embedding_shift_heavy_gravity at least 0, got "
                              f"{self.embedding_shift_heavy}, {self.embedding_shift_heavy_gravity}")
+        if not (self.terminal_energy_weight >= 0 and np.isfinite(self.terminal_energy_weight)):
+            raise ValueError(f"terminal_energy_weight must be finite and at least 0, got {self.terminal_energy_weight}")
         if not self.swing_torque_min_gravity >= 0:
             raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
@@ -447,6 +479,8 @@ class LatentMPCController:
         self.held_theta_sum: np.ndarray | None = None
         #: (E,) identified gravity torque (N·m) from each episode's first window, see ``swing_torque_min_gravity``
         self.weight: np.ndarray | None = None
+        #: (E,) identified gravity acceleration (rad/s²) from each episode's first window, see ``terminal_energy_weight``
+        self.accel: np.ndarray | None = None
 
     def reset(self, n: int | None = None) -> None:
         """Forget previous plans and kept models (start of new episodes)."""
@@ -455,6 +489,7 @@ class LatentMPCController:
         self.suppressing = None
         self.held_theta_sum = None
         self.weight = None
+        self.accel = None
 
     # ------------------------------------------------------------------ batched
     def act_batch(
@@ -504,6 +539,8 @@ class LatentMPCController:
             A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
             if cfg.swing_torque_scale != 1.0 and cfg.swing_torque_min_gravity > 0:
                 self._identified_weight(A, B, o)  # before the offset corrections move o
+            if cfg.terminal_energy_weight > 0:
+                self._identified_accel(A, o)
             # held near upright: the current and the last offset_steps observations
             recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
             near = np.all((recent[..., 0] >= cfg.offset_min_cos) & (np.abs(recent[..., -1]) <= cfg.offset_max_speed), axis=1)
@@ -559,8 +596,12 @@ class LatentMPCController:
                 move = None
                 if cfg.held_move_weight > 0 and suppress[sl].any():
                     move = (cfg.held_move_weight * suppress[sl], np.nan_to_num(uh[sl, -1]))
+                energy = None
+                if cfg.terminal_energy_weight > 0:
+                    away = (obs[sl, 0] <= cfg.terminal_energy_max_cos) & np.isfinite(self.accel[sl])
+                    energy = (cfg.terminal_energy_weight * away, np.where(away, self.accel[sl], 1.0))
                 best = self.planner.plan(Ac, Bc, oc, zc, target[sl], shifted, prev, finite,
-                                         explore=obs[sl, 0] <= cfg.sqp_starts_max_cos, move=move)
+                                         explore=obs[sl, 0] <= cfg.sqp_starts_max_cos, move=move, energy=energy)
                 plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s
@@ -675,6 +716,18 @@ class LatentMPCController:
         if todo.any():
             self.weight[todo] = identified_gravity_torque(self.model, A[todo], B[todo], o[todo], self.config.u_high)
         return self.weight
+
+    def _identified_accel(self, A: np.ndarray, o: np.ndarray) -> np.ndarray:
+        """``(E,)`` identified gravity acceleration (rad/s²) of each instance, from its first
+        finite identification in the episode and kept until :meth:`reset`; NaN until then."""
+        E = len(A)
+        if self.accel is None or len(self.accel) != E:
+            self.accel = np.full(E, np.nan)
+        todo = np.isnan(self.accel) & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
+        if todo.any():
+            B0 = np.zeros((int(todo.sum()), A.shape[1], self.nu))
+            self.accel[todo] = identified_gravity_acceleration(self.model, A[todo], B0, o[todo])
+        return self.accel
 
     def _previous(self, i: int) -> np.ndarray | None:
         p = self.plans[i] if self.plans is not None and i < len(self.plans) else None

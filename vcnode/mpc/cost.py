@@ -235,6 +235,38 @@ def gauss_newton_factors(
     return J.reshape(E, K, 2, nz), ridge_k.reshape(E, K), zt.reshape(E, K, nz)
 
 
+def energy_deficit(model: LatentModel, z: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pendulum's energy relative to upright at rest, of the decoded ``z (E, nz)``, and its
+    gradient in z: ``h = θ̇² / (2a) + cos θ - 1`` (dimensionless: 0 upright at rest, -2 hanging
+    down at rest; the energy ``θ̇²/2 + a cos θ`` over ``a``) with ``a = accel (E,)`` the
+    identified gravity acceleration (rad/s², :func:`vcnode.mpc.heaviness.identified_gravity_acceleration`),
+    ``cos θ = c / √(c² + s²)`` of the decoded ``(c, s, θ̇)``. Returns ``h (E,)``, ``∂h/∂z (E, nz)``."""
+    x, Jd = model.decode_with_jacobian(np.asarray(z, dtype=np.float32))
+    x, Jd = np.asarray(x, dtype=np.float64), np.asarray(Jd, dtype=np.float64)
+    c, sn, w = x[:, 0], x[:, 1], x[:, 2]
+    norm = np.sqrt(np.maximum(c**2 + sn**2, 1e-6))
+    a = np.asarray(accel, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = w**2 / (2 * a) + c / norm - 1.0
+        dh = np.stack([sn**2 / norm**3, -c * sn / norm**3, w / a], axis=1)  # (E, 3)
+    return h, np.einsum("ei,ein->en", dh, Jd)
+
+
+def add_energy_terminal(Qf: np.ndarray, z_f: np.ndarray, z_bar: np.ndarray, h: np.ndarray,
+                        grad: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The terminal ``(z - z_f)ᵀ Qf (z - z_f)`` plus ``weight · (h + ∂h (z - z̄))²`` (the energy
+    deficit of :func:`energy_deficit`, linearised at ``z̄``) as one quadratic ``(z - z_f')ᵀ Qf'
+    (z - z_f')`` + const: ``Qf' = Qf + w ∂hᵀ∂h``, ``z_f' = Qf'⁻¹ (Qf z_f + w ∂hᵀ (∂h z̄ - h))``.
+    ``Qf (E,nz,nz)`` positive definite, ``z_f, z_bar, grad (E,nz)``, ``h, weight (E,)``; an
+    instance with weight 0 or a non-finite term keeps its ``Qf, z_f``."""
+    w = np.where(np.isfinite(h) & np.all(np.isfinite(grad), axis=1), weight, 0.0)
+    g = np.nan_to_num(grad)
+    Q2 = w[:, None, None] * g[:, :, None] * g[:, None, :]
+    Qn = Qf + Q2
+    rhs = np.einsum("eij,ej->ei", Qf, z_f) + (w * (np.einsum("en,en->e", g, z_bar) - np.nan_to_num(h)))[:, None] * g
+    return Qn, np.linalg.solve(Qn, rhs[..., None])[..., 0]
+
+
 def factored_weights(J: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """``Q = JᵀJ + ρ I``: ``J (..., p, nz)``, ``ρ (...)`` -> ``(..., nz, nz)``."""
     Q = np.swapaxes(J, -1, -2) @ J
@@ -295,6 +327,6 @@ def latent_box(
 
 __all__ = [
     "LatentCost", "LatentModel", "R_TORQUE", "W_OBS", "X_TARGET",
-    "decoded_target", "factored_weights", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost",
+    "add_energy_terminal", "decoded_target", "energy_deficit", "factored_weights", "gauss_newton_factors", "gauss_newton_stage_costs", "latent_box", "lift_cost",
     "riccati_terminal", "round_trip_target",
 ]

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vcnode.mpc.cost import LatentCost, factored_weights, gauss_newton_factors, move_cost, move_terms, riccati_terminal
+from vcnode.mpc.cost import (LatentCost, add_energy_terminal, energy_deficit, factored_weights, gauss_newton_factors,
+                              move_cost, move_terms, riccati_terminal)
 from vcnode.mpc.qp import LatentQP, condense, condense_factored
 
 if TYPE_CHECKING:
@@ -79,32 +80,34 @@ class SQPPlanner:
                  z_bounds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)) -> None:
         self.model, self.cost, self.qp, self.config, self.z_bounds = model, cost, qp, config, z_bounds
 
-    def plan(self, A, B, o, z0, target, shifted, prev, finite, explore=None, move=None) -> ChunkPlan:
+    def plan(self, A, B, o, z0, target, shifted, prev, finite, explore=None, move=None, energy=None) -> ChunkPlan:
         """The SQP from ``shifted`` (the previous plans shifted by one step) and, for the
         instances ``explore (e,)`` (default all), one from each further start of
         ``sqp_starts``; per instance the cheapest solved plan (see the module docstring).
         ``prev``: each instance's previous plan or None; ``finite (e,)``: instances whose
         model and state are finite (the others, zeroed, get the safe plan). ``move``: None or
         ``(weight (e,), u_last (e,nu))``, the move suppression of :func:`vcnode.mpc.cost.move_terms`
-        (part of the QP and of the planned cost). The times and solve counts are summed over
-        all starts."""
+        (part of the QP and of the planned cost). ``energy``: None or ``(weight (e,), accel (e,))``,
+        the terminal energy term of :func:`vcnode.mpc.cost.add_energy_terminal` (weight 0: none).
+        The times and solve counts are summed over all starts."""
         cfg = self.config
         names = cfg.sqp_starts.split(",")
-        best = self.sqp(A, B, o, z0, target, shifted, prev, finite, move)
+        best = self.sqp(A, B, o, z0, target, shifted, prev, finite, move, energy)
         idx = np.arange(len(A)) if explore is None else np.flatnonzero(explore)
         if len(names) == 1 or idx.size == 0:
             return best
         constant = {"high": cfg.u_high, "low": cfg.u_low, "zero": 0.0}
         sub = (A[idx], B[idx], o[idx], z0[idx], target[idx])
         sub_move = None if move is None else (move[0][idx], move[1][idx])
+        sub_energy = None if energy is None else (energy[0][idx], energy[1][idx])
         tc = time.perf_counter()
-        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4], sub_move), np.inf)
+        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4], sub_move, sub_energy), np.inf)
         best.qp_s[idx] += (time.perf_counter() - tc) / idx.size
         for name in names[1:]:
             cand = self.sqp(*sub, np.full_like(shifted[idx], constant[name]), [prev[i] for i in idx], finite[idx],
-                            sub_move)
+                            sub_move, sub_energy)
             tc = time.perf_counter()
-            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4], sub_move), np.inf)
+            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4], sub_move, sub_energy), np.inf)
             better = cost < best_cost  # NaN and ties keep the earlier start
             rows = idx[better]
             best.u[rows], best.solved[rows] = cand.u[better], cand.solved[better]
@@ -116,9 +119,9 @@ class SQPPlanner:
             best.n_solves[idx] += cand.n_solves
         return best
 
-    def sqp(self, A, B, o, z0, target, warm, prev, finite, move=None) -> ChunkPlan:
+    def sqp(self, A, B, o, z0, target, warm, prev, finite, move=None, energy=None) -> ChunkPlan:
         """``sqp_iterations`` rounds of lift, condense and solve from the plans ``warm``
-        (``move``: see :meth:`plan`)."""
+        (``move``, ``energy``: see :meth:`plan`)."""
         cfg, H = self.config, self.config.horizon
         e, nu = len(A), warm.shape[-1]
         out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=["not_run"] * e,
@@ -130,9 +133,13 @@ class SQPPlanner:
         for _ in range(iterations):
             tc = time.perf_counter()
             if cfg.cost_mode == "gauss_newton":
-                J, rho, z_t = gauss_newton_factors(self.model, rollout(A, B, o, z0, warm), cfg.ridge,
-                                                   speed_weight=cfg.speed_weight, target=target)
+                Z = rollout(A, B, o, z0, warm)
+                J, rho, z_t = gauss_newton_factors(self.model, Z, cfg.ridge, speed_weight=cfg.speed_weight,
+                                                   target=target)
                 Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), R, cfg.terminal_doublings)
+                if energy is not None and np.any(energy[0] > 0):
+                    h, dh = energy_deficit(self.model, Z[:, -1], energy[1])
+                    Qf, z_t[:, -1] = add_energy_terminal(Qf, z_t[:, -1], Z[:, -1], h, dh, energy[0])
                 cq = condense_factored(A, B, o, z0, z_t, J, rho, R, Qf, H, with_gamma=cfg.state_bounds)
             else:
                 Qf = riccati_terminal(A, B, self.cost.Q, R, cfg.terminal_doublings)
@@ -157,11 +164,12 @@ class SQPPlanner:
             warm = out.u.copy()
         return out
 
-    def plan_cost(self, A, B, o, z0, U, target, move=None) -> np.ndarray:
+    def plan_cost(self, A, B, o, z0, U, target, move=None, energy=None) -> np.ndarray:
         """The planned objective ``(e,)`` of plans ``U`` linearised along their own rollout —
         what the QP minimises, evaluated at its solution: the decoded stage residuals
         ``wrap(θ - θ*)² + w (θ̇ - θ̇*)²`` of z_1..z_{H-1} (plus the ridge), the Riccati
-        cost-to-go at z_H and ``0.001 Σ u²``, plus the move suppression ``move`` (see :meth:`plan`).
+        cost-to-go at z_H and ``0.001 Σ u²``, plus the move suppression ``move`` and the terminal
+        energy term ``weight · h(z_H)²`` of ``energy`` (see :meth:`plan`).
         In ``cost_mode="fixed"`` the fixed quadratic."""
         cfg = self.config
         Z = rollout(A, B, o, z0, U)
@@ -179,7 +187,11 @@ class SQPPlanner:
         r = np.einsum("ekpn,ekn->ekp", J, d)  # the linearised residual at its own point: r̄
         stage = (r[:, :-1] ** 2).sum(axis=(1, 2)) + (rho[:, :-1] * (d[:, :-1] ** 2).sum(axis=-1)).sum(axis=1)
         Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), R, cfg.terminal_doublings)
-        return stage + np.einsum("ei,eij,ej->e", d[:, -1], Qf, d[:, -1]) + torque
+        total = stage + np.einsum("ei,eij,ej->e", d[:, -1], Qf, d[:, -1]) + torque
+        if energy is not None and np.any(energy[0] > 0):
+            h, _ = energy_deficit(self.model, Z[:, -1], energy[1])
+            total = total + np.where(energy[0] > 0, energy[0] * np.nan_to_num(h) ** 2, 0.0)
+        return total
 
 
 __all__ = ["SQP_STARTS", "ChunkPlan", "SQPPlanner", "no_plan", "rollout"]
