@@ -80,7 +80,7 @@ def test_identified_gravity_acceleration_follows_3g_over_2l():
     ep = run_batch(system, params, np.tile([np.pi, 0.0], (E, 1)), EnergyLQRController(params), steps=30,
                    excitation=make_excitation("pump", E, 0, 30), history=30)
     ident = model.identify(ep.obs[:, :30], ep.u[:, :30])
-    a = identified_gravity_acceleration(model, ident.A_d, ident.B_d, ident.o_d)
+    a = identified_gravity_acceleration(model, ident.A_d, ident.o_d)
     true = 1.5 * params[:, 0] / params[:, 2]  # 6.9 ... 30 rad/s²
     assert np.all(np.abs(a / true - 1) < 0.3)
     assert np.all(np.diff(a) > 0)  # ordered as the truth is
@@ -97,7 +97,7 @@ def test_the_controller_plans_with_the_energy_term_away_from_upright_only(window
     ctrl = LatentMPCController(model, LatentMPCConfig(terminal_energy_weight=20.0, terminal_energy_max_cos=cut, **fixed))
     _, energy = ctrl.act_batch(xh, uh, obs)
     assert plain.solved.all() and energy.solved.all()
-    np.testing.assert_allclose(ctrl.accel, identified_gravity_acceleration(model, A, B, o), rtol=1e-5)
+    np.testing.assert_allclose(ctrl.accel, identified_gravity_acceleration(model, A, o), rtol=1e-5)
     np.testing.assert_allclose(energy.plan[~away], plain.plan[~away], atol=2e-2)
     assert np.any(np.abs(energy.plan[away] - plain.plan[away]) > 0.1)  # the term mattered
     # its plans end with less energy missing than those planned without it
@@ -114,7 +114,7 @@ def test_the_planned_cost_counts_the_energy_term(windows):
     ctrl = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted"))
     U = np.random.default_rng(0).uniform(-2, 2, (len(A), 24, 1))
     target = np.zeros((len(A), 2))
-    accel = identified_gravity_acceleration(model, A, B, o)
+    accel = identified_gravity_acceleration(model, A, o)
     weight = np.full(len(A), 7.0)
     base = ctrl.planner.plan_cost(A, B, o, z0, U, target)
     with_energy = ctrl.planner.plan_cost(A, B, o, z0, U, target, energy=(weight, accel))

@@ -725,8 +725,7 @@ class LatentMPCController:
             self.accel = np.full(E, np.nan)
         todo = np.isnan(self.accel) & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
         if todo.any():
-            B0 = np.zeros((int(todo.sum()), A.shape[1], self.nu))
-            self.accel[todo] = identified_gravity_acceleration(self.model, A[todo], B0, o[todo])
+            self.accel[todo] = identified_gravity_acceleration(self.model, A[todo], o[todo])
         return self.accel
 
     def _previous(self, i: int) -> np.ndarray | None:

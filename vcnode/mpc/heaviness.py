@@ -48,11 +48,13 @@ def identified_gravity_torque(model, A: np.ndarray, B: np.ndarray, o: np.ndarray
     return ratio.mean(axis=1)
 
 
-def identified_gravity_acceleration(model, A: np.ndarray, B: np.ndarray, o: np.ndarray) -> np.ndarray:
+def identified_gravity_acceleration(model, A: np.ndarray, o: np.ndarray) -> np.ndarray:
     """Identified angular acceleration of gravity at horizontal ``(E,)``, rad/s² (the truth:
-    ``3g/(2l)``): gravity's one-step change of θ̇ there, averaged over both sides, over the
-    model's step ``model.dt``. NaN where it does not pull away from upright."""
-    gravity, _ = _horizontal_response(model, A, B, o, 0.0)
+    ``3g/(2l)``), of the systems ``A (E, nz, nz)``, ``o (E, nz)`` (no torque, so no ``B``):
+    gravity's one-step change of θ̇ there, averaged over both sides, over the model's step
+    ``model.dt``. NaN where it does not pull away from upright."""
+    A = np.asarray(A, dtype=np.float64)
+    gravity, _ = _horizontal_response(model, A, np.zeros((*A.shape[:2], 1)), o, 0.0)
     accel = gravity.mean(axis=1) / float(model.dt)
     return np.where(accel > 0, accel, np.nan)
 
