@@ -72,7 +72,8 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(windows):
 
 def test_further_starts_only_where_allowed_by_the_angle(windows):
     model, A, B, o, z0, xh, uh, obs = windows
-    fixed = dict(offset_steps=0, round_trip="target", swing_torque_scale=1.0, embedding_shift=0.0)
+    fixed = dict(offset_steps=0, round_trip="target", swing_torque_scale=1.0, embedding_shift=0.0,
+                 terminal_energy_weight=0.0)
     _, single = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted", **fixed)).act_batch(xh, uh, obs)
     _, everywhere = LatentMPCController(model, LatentMPCConfig(sqp_starts="shifted,high,low", sqp_starts_max_cos=1.0,
                                                                **fixed)).act_batch(xh, uh, obs)

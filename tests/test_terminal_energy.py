@@ -93,7 +93,7 @@ def test_the_controller_plans_with_the_energy_term_away_from_upright_only(window
     assert away.any() and not away.all()
     fixed = dict(offset_steps=0, held_integral_gain=0.0, round_trip="target", sqp_starts="shifted", embedding_shift=0.0,
                  swing_torque_scale=1.0)
-    _, plain = LatentMPCController(model, LatentMPCConfig(**fixed)).act_batch(xh, uh, obs)
+    _, plain = LatentMPCController(model, LatentMPCConfig(terminal_energy_weight=0.0, **fixed)).act_batch(xh, uh, obs)
     ctrl = LatentMPCController(model, LatentMPCConfig(terminal_energy_weight=20.0, terminal_energy_max_cos=cut, **fixed))
     _, energy = ctrl.act_batch(xh, uh, obs)
     assert plain.solved.all() and energy.solved.all()
