@@ -122,6 +122,13 @@ def test_the_planned_cost_counts_the_energy_term(windows):
     np.testing.assert_allclose(with_energy - base, 7.0 * h**2, rtol=1e-9)
 
 
+def test_the_default_adds_the_energy_term_with_the_weight_gate():
+    cfg = LatentMPCConfig()
+    assert (cfg.terminal_energy_weight, cfg.terminal_energy_max_cos) == (50.0, 0.98)
+    assert (cfg.embedding_shift_heavy_gravity, cfg.embedding_shift_heavy) == (4.8, 0.1)
+    assert mpc_config({"terminal_energy_weight": 0}).terminal_energy_weight == 0.0
+
+
 @pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf")])
 def test_terminal_energy_weight_is_a_checked_setting(weight):
     with pytest.raises(ValueError, match="terminal_energy_weight"):

@@ -146,11 +146,13 @@ At every control step, for each instance:
    -283.1 to 0.971 / 0.971 / -282.9; fresh seed 808 down 0.928 / 0.951 / -371.1 to 0.943 /
    0.956 / -366.1 (paired return +1.9, +0.1, +5.0; standard errors 1.2-1.5). The 8+ N·m
    pendulums still do worse with the larger shift (seed 707 CaDM down 0.782 to 0.750, gym
-   0.903 to 0.863); opt-in, ``embedding_shift_heavy_gravity=4.8`` gives them 0.1 (seed 707 down
+   0.903 to 0.863); the weight gate ``embedding_shift_heavy_gravity=4.8`` (the default since
+   2026-12-22, with the terminal energy term below) gives them 0.1 (seed 707 down
    0.955 / 0.974 / -367.6, gym 0.976 / 0.976 / -280.7; seed 808 down 0.946 / 0.958 / -365.5).
    At N = 10,000 (seed 0) against 0.1: down 93.6 / 95.8 % / -370.5 to 94.8 / 95.9 % / -367.9,
    gym 97.5 / 97.0 % / -282.3 to 97.4 / 96.7 % / -281.3 (README, Measured).
-   **Terminal energy term** (opt-in, ``terminal_energy_weight``, 0 by default): the planned
+   **Terminal energy term** (``terminal_energy_weight=50``, the default since 2026-12-22 with
+   the weight gate; 0: off): the planned
    cost adds ``w · h(z_H)²``, the squared energy deficit of the plan's last decoded state
    (``h = θ̇²/(2a) + cos θ - 1``, :func:`vcnode.mpc.cost.energy_deficit`, linearised and merged
    into the Riccati terminal, :func:`vcnode.mpc.cost.add_energy_terminal`), for instances more
@@ -169,7 +171,10 @@ At every control step, for each instance:
    0.972 / -367.3, gym 0.976 / 0.976 / -280.7 to 0.974 / 0.976 / -281.9, seed 808 down 0.946
    / 0.958 / -365.5 to 0.950 / 0.961 / -365.3: the 8+ N·m pendulums gained (CaDM 0.766 to
    0.790 and 0.654 to 0.710 from hanging down), the 6-8 N·m ones lost a little (0.929 to 0.918,
-   0.920 to 0.909).
+   0.920 to 0.909). At N = 10,000 (seed 0) the gate and the term together, against the shift
+   alone (the default before): down 94.8 / 95.9 % / -367.9 to 95.2 / 96.4 % / -366.3 (the gate
+   alone 95.1 / 96.3 % / -366.6), gym 97.4 / 96.7 % / -281.3 to 97.7 / 97.0 % / -281.6; so both
+   are the default (README, Measured).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -339,8 +344,8 @@ class LatentMPCConfig:
     #: torque (N·m, :func:`vcnode.mpc.heaviness.identified_gravity_torque`, from the episode's
     #: first window identified with the ``embedding_shift_heavy`` shift) is at least this
     #: (0: off, every instance gets ``embedding_shift``). With it on, ``swing_torque_min_gravity``
-    #: reads the same weight
-    embedding_shift_heavy_gravity: float = 0.0
+    #: reads the same weight. 4.8 the default since 2026-12-22 (with ``terminal_energy_weight``)
+    embedding_shift_heavy_gravity: float = 4.8
     #: ... (fraction of ``held - away``)
     embedding_shift_heavy: float = 0.1
     #: terminal energy term: the planned cost adds this times the squared energy deficit of the
@@ -348,8 +353,9 @@ class LatentMPCConfig:
     #: (:func:`vcnode.mpc.cost.energy_deficit`), with ``a`` the gravity acceleration the model
     #: identified from the episode's first window
     #: (:func:`vcnode.mpc.heaviness.identified_gravity_acceleration`): a value past the horizon
-    #: that rewards pumping energy, from the learned model alone. 0: off
-    terminal_energy_weight: float = 0.0
+    #: that rewards pumping energy, from the learned model alone. 0: off; 50 the default since
+    #: 2026-12-22 (with the weight gate ``embedding_shift_heavy_gravity=4.8``), see the module docstring
+    terminal_energy_weight: float = 50.0
     #: ... only for instances whose current cos θ is at most this (away from upright, where the
     #: Riccati terminal alone catches the pendulum)
     terminal_energy_max_cos: float = 0.98
