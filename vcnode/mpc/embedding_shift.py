@@ -20,6 +20,8 @@ The controller's default moves a fifth of the way (``s = 0.2``) and leaves windo
 *at rest near upright* unshifted (``rest_speed``): with 0.2 and no such exemption, pendulums
 came to rest 0.21-0.24 rad from upright, just outside ``max_cos``, where the shifted model
 held them; the offset correction and integral action (inside ``max_cos`` only) never saw them.
+Instances the model identifies as heavy (``LatentMPCConfig.embedding_shift_heavy_gravity``,
+4.8 N·m by default) get a tenth (``fractions`` per instance).
 """
 
 from __future__ import annotations
