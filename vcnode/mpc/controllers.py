@@ -357,7 +357,7 @@ class LatentMPCConfig:
     #: 2026-12-22 (with the weight gate ``embedding_shift_heavy_gravity=4.8``), see the module docstring
     terminal_energy_weight: float = 50.0
     #: ... only for instances whose current cos θ is at most this (away from upright, where the
-    #: Riccati terminal alone catches the pendulum)
+    #: Riccati terminal alone catches the pendulum); "gauss_newton" cost mode only
     terminal_energy_max_cos: float = 0.98
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False

@@ -5,7 +5,9 @@ One SQP (:meth:`SQPPlanner.sqp`): ``sqp_iterations`` rounds of lifting the task 
 the model's rollout of the current plan (Gauss–Newton, :func:`vcnode.mpc.cost.gauss_newton_factors`,
 with the Riccati terminal :func:`vcnode.mpc.cost.riccati_terminal`), condensing
 (:func:`vcnode.mpc.qp.condense_factored`) and solving the QP with OSQP; each round after the
-first re-linearises along the previous round's plan.
+first re-linearises along the previous round's plan. With the terminal energy term
+(``terminal_energy_weight``) the energy deficit of the rollout's last state is linearised there
+too and merged into the terminal (:func:`vcnode.mpc.cost.add_energy_terminal`).
 
 **Multi-start** (``sqp_starts``, ``sqp_starts_max_cos``, :meth:`SQPPlanner.plan`). The latent dynamics are linear and
 each QP convex, but the decoded cost is not, so the SQP's answer depends on the plan it
