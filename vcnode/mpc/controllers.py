@@ -171,7 +171,8 @@ At every control step, for each instance:
    0.972 / -367.3, gym 0.976 / 0.976 / -280.7 to 0.974 / 0.976 / -281.9, seed 808 down 0.946
    / 0.958 / -365.5 to 0.950 / 0.961 / -365.3: the 8+ N·m pendulums gained (CaDM 0.766 to
    0.790 and 0.654 to 0.710 from hanging down), the 6-8 N·m ones lost a little (0.929 to 0.918,
-   0.920 to 0.909). At N = 10,000 (seed 0) the gate and the term together, against the shift
+   0.920 to 0.909); 100 instead of 50 (with the gate) tied (0.960 / 0.974 / -368.7, 0.976 /
+   0.977 / -282.3, 0.948 / 0.961 / -365.3). At N = 10,000 (seed 0) the gate and the term together, against the shift
    alone (the default before): down 94.8 / 95.9 % / -367.9 to 95.2 / 96.4 % / -366.3 (the gate
    alone 95.1 / 96.3 % / -366.6), gym 97.4 / 96.7 % / -281.3 to 97.7 / 97.0 % / -281.6; so both
    are the default (README, Measured).
