@@ -695,16 +695,15 @@ class LatentMPCController:
         ``embedding_shift``). An instance without a weight yet (its first window, ``ok``:
         finite) is identified once more, with the heavy shift, to read it."""
         cfg = self.config
-        E = len(xh)
         if cfg.embedding_shift_heavy_gravity <= 0:
             return None
-        if self.weight is None or len(self.weight) != E:
-            self.weight = np.full(E, np.nan)
-        todo = np.isnan(self.weight) & ok
-        if todo.any():
+
+        def weigh(todo):
             heavy = np.full(int(todo.sum()), cfg.embedding_shift_heavy)
             first = self.model.identify(xh[todo], uh[todo], d_shift=self.shift(xh[todo], heavy))
-            self.weight[todo] = identified_gravity_torque(self.model, first.A_d, first.B_d, first.o_d, cfg.u_high)
+            return identified_gravity_torque(self.model, first.A_d, first.B_d, first.o_d, cfg.u_high)
+
+        self.weight = _kept_first(self.weight, ok, weigh)
         return np.where(self.weight >= cfg.embedding_shift_heavy_gravity, cfg.embedding_shift_heavy, cfg.embedding_shift)
 
     def _identified_weight(self, A: np.ndarray, B: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -715,24 +714,16 @@ class LatentMPCController:
         (seed 606, the default controller, every 3rd step of 30–120) its 10th–90th percentiles
         over an episode were about 2.3–4.0, against 3.7–4.3 from the excitation's windows of
         that bin in ``benchmarks/bench_identified_weight.py``."""
-        E = len(A)
-        if self.weight is None or len(self.weight) != E:
-            self.weight = np.full(E, np.nan)
-        todo = (np.isnan(self.weight) & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(B), axis=(1, 2))
-                & np.all(np.isfinite(o), axis=1))
-        if todo.any():
-            self.weight[todo] = identified_gravity_torque(self.model, A[todo], B[todo], o[todo], self.config.u_high)
+        ready = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(B), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
+        self.weight = _kept_first(self.weight, ready, lambda t: identified_gravity_torque(
+            self.model, A[t], B[t], o[t], self.config.u_high))
         return self.weight
 
     def _identified_accel(self, A: np.ndarray, o: np.ndarray) -> np.ndarray:
         """``(E,)`` identified gravity acceleration (rad/s²) of each instance, from its first
         finite identification in the episode and kept until :meth:`reset`; NaN until then."""
-        E = len(A)
-        if self.accel is None or len(self.accel) != E:
-            self.accel = np.full(E, np.nan)
-        todo = np.isnan(self.accel) & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
-        if todo.any():
-            self.accel[todo] = identified_gravity_acceleration(self.model, A[todo], o[todo])
+        ready = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(o), axis=1)
+        self.accel = _kept_first(self.accel, ready, lambda t: identified_gravity_acceleration(self.model, A[t], o[t]))
         return self.accel
 
     def _previous(self, i: int) -> np.ndarray | None:
@@ -756,6 +747,18 @@ class LatentMPCController:
             "plan": info.plan[0],
             "reused_model": bool(info.reused_model[0]),
         }
+
+
+def _kept_first(kept: np.ndarray | None, ready: np.ndarray, compute) -> np.ndarray:
+    """A per-instance value kept from each episode's first window: ``kept (E,)`` (None or
+    another size: a new episode, all NaN) with its NaN entries where ``ready (E,)`` filled by
+    ``compute(todo) -> (n,)`` for the mask ``todo`` of those instances."""
+    E = len(ready)
+    kept = np.full(E, np.nan) if kept is None or len(kept) != E else kept
+    todo = np.isnan(kept) & ready
+    if todo.any():
+        kept[todo] = compute(todo)
+    return kept
 
 
 __all__ = ["LatentMPCConfig", "LatentMPCController", "StepInfo", "context_excitation", "mpc_config"]
