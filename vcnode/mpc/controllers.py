@@ -176,6 +176,19 @@ At every control step, for each instance:
    alone (the default before): down 94.8 / 95.9 % / -367.9 to 95.2 / 96.4 % / -366.3 (the gate
    alone 95.1 / 96.3 % / -366.6), gym 97.4 / 96.7 % / -281.3 to 97.7 / 97.0 % / -281.6; so both
    are the default (README, Measured).
+   **Pump cap** (``pump_cap``; inf: off): after the plan, a first control that would add
+   energy (``u · θ̇ > 0``) is set to 0 when the observed ``h = θ̇²/(2a) + cos θ - 1`` (``a``
+   as for the terminal energy term) is above the cap and cos θ ≤ ``pump_cap_max_cos`` (0.98):
+   energy shaping's saturation, applied to the applied torque only
+   (:mod:`vcnode.mpc.pump_cap`). Why: in the 6.5-7 N·m pendulums from hanging down that
+   energy shaping caught and this controller did not (N = 10,000, seed 0), the planner pumped
+   the second swing to ``h`` ≈ 0.87 (median; energy shaping stayed below 0.14) and the
+   pendulum went over the top. On the 860 pendulums of m·g·l/2 ≥ 6 N·m among 3000 instances
+   of seed 909, hanging down (CaDM / strict / return): off 0.864 / 0.945 / -538.2, cap 0.3
+   0.879 / 0.950 / -535.6, 0.1 0.886 / 0.957 / -533.6, 0.0 0.884 / 0.957 / -533.9; with 0.1
+   20 instances passed CaDM's rule only with the cap, 1 only without (6.5-7 N·m 0.919 to
+   0.959, 7-7.5 N·m 0.894 to 0.965, 9+ N·m 0.614 to 0.641). On the 1000 development
+   instances of seed 707, hanging down: 0.957 / 0.972 / -367.3 to 0.964 / 0.976 / -366.0.
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -212,6 +225,7 @@ import numpy as np
 from vcnode.mpc.embedding_shift import embedding_shift_for
 from vcnode.mpc.cost import LatentCost, decoded_target, latent_box, lift_cost, round_trip_target
 from vcnode.mpc.heaviness import identified_gravity_acceleration, identified_gravity_torque
+from vcnode.mpc.pump_cap import cap_pumping
 from vcnode.mpc.qp import LatentQP, QPSettings
 from vcnode.mpc.sqp import SQP_STARTS, SQPPlanner, no_plan, rollout
 
@@ -360,6 +374,12 @@ class LatentMPCConfig:
     #: ... only for instances whose current cos θ is at most this (away from upright, where the
     #: Riccati terminal alone catches the pendulum); "gauss_newton" cost mode only
     terminal_energy_max_cos: float = 0.98
+    #: energy cap on the applied torque (:mod:`vcnode.mpc.pump_cap`): a first control that
+    #: would add energy (``u · θ̇ > 0``) is set to 0 where the observed ``θ̇²/(2a) + cos θ - 1``
+    #: (``a`` identified as for ``terminal_energy_weight``) is above this; inf: off
+    pump_cap: float = float("inf")
+    #: ... only for instances whose current cos θ is at most this
+    pump_cap_max_cos: float = 0.98
     #: bound the latent states by the encoder's range over admissible states
     state_bounds: bool = False
     u_low: float = -2.0
@@ -401,6 +421,9 @@ class LatentMPCConfig:
                              f"{self.embedding_shift_heavy}, {self.embedding_shift_heavy_gravity}")
         if not (self.terminal_energy_weight >= 0 and np.isfinite(self.terminal_energy_weight)):
             raise ValueError(f"terminal_energy_weight must be finite and at least 0, got {self.terminal_energy_weight}")
+        if np.isnan(self.pump_cap) or not -1 <= self.pump_cap_max_cos <= 1:
+            raise ValueError(f"pump_cap must not be NaN and pump_cap_max_cos must be in [-1, 1], got "
+                             f"{self.pump_cap}, {self.pump_cap_max_cos}")
         if not self.swing_torque_min_gravity >= 0:
             raise ValueError(f"swing_torque_min_gravity must be at least 0, got {self.swing_torque_min_gravity}")
 
@@ -546,7 +569,7 @@ class LatentMPCController:
             A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
             if cfg.swing_torque_scale != 1.0 and cfg.swing_torque_min_gravity > 0:
                 self._identified_weight(A, B, o)  # before the offset corrections move o
-            if cfg.terminal_energy_weight > 0:
+            if cfg.terminal_energy_weight > 0 or np.isfinite(cfg.pump_cap):
                 self._identified_accel(A, o)
             # held near upright: the current and the last offset_steps observations
             recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
@@ -613,6 +636,8 @@ class LatentMPCController:
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s
                 n_solves[sl] += best.n_solves
+            if np.isfinite(cfg.pump_cap):
+                plans[:, 0], _ = cap_pumping(plans[:, 0], obs, self.accel, cfg.pump_cap, cfg.pump_cap_max_cos)
             # predicted latents of the plans under each instance's model (batched rollout)
             z_pred = rollout(A, B, o, z0, plans)
         # failed instances hold their safe plan (the previous one shifted), so repeated
