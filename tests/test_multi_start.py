@@ -26,9 +26,9 @@ def windows():
     E = 8
     params = np.column_stack([rng.uniform(7, 13, E), rng.uniform(0.7, 1.3, E), rng.uniform(0.7, 1.3, E)])
     # the windows were chosen with the controller of 2026-12-17 (before the approach's torque
-    # scale, the embedding shift and the terminal energy term)
+    # scale, the embedding shift, the terminal energy term and the pump cap)
     driver = LatentMPCController(model, LatentMPCConfig(swing_torque_scale=1.0, embedding_shift=0.0,
-                                                        terminal_energy_weight=0.0))
+                                                        terminal_energy_weight=0.0, pump_cap=float("inf")))
     ep = run_batch(system, params, system.initial_state(rng, E, "gym"), driver, steps=40,
                    excitation=make_excitation("pump", E, 0, 30), history=30)
     xh, uh, obs = ep.obs[:, 10:40], ep.u[:, 10:40], ep.obs[:, 40]

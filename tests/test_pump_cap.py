@@ -47,7 +47,7 @@ def test_only_torques_that_add_energy_above_the_cap_away_from_upright_are_stoppe
 def test_the_controller_caps_its_first_control_only(windows):
     model, A, B, o, z0, xh, uh, obs = windows
     fixed = dict(sqp_starts="shifted", terminal_energy_weight=0.0)
-    _, free = LatentMPCController(model, LatentMPCConfig(**fixed)).act_batch(xh, uh, obs)
+    _, free = LatentMPCController(model, LatentMPCConfig(pump_cap=float("inf"), **fixed)).act_batch(xh, uh, obs)
     # a cap below any energy stops every torque that adds energy away from upright
     ctrl = LatentMPCController(model, LatentMPCConfig(pump_cap=-3.0, **fixed))
     u, capped = ctrl.act_batch(xh, uh, obs)
@@ -73,9 +73,9 @@ def test_in_closed_loop_no_torque_adds_energy_above_the_cap():
     assert np.all(u[over] * x[..., 2][over] <= 0)
 
 
-def test_the_cap_is_off_by_default_and_a_checked_setting():
-    assert LatentMPCConfig().pump_cap == float("inf")
-    assert mpc_config({"pump_cap": 0.3}).pump_cap == 0.3
+def test_the_cap_is_on_by_default_and_a_checked_setting():
+    assert (LatentMPCConfig().pump_cap, LatentMPCConfig().pump_cap_max_cos) == (0.1, 0.98)
+    assert mpc_config({"pump_cap": float("inf")}).pump_cap == float("inf")
     with pytest.raises(ValueError, match="pump_cap"):
         mpc_config({"pump_cap": float("nan")})
     with pytest.raises(ValueError, match="pump_cap_max_cos"):

@@ -176,7 +176,7 @@ At every control step, for each instance:
    alone (the default before): down 94.8 / 95.9 % / -367.9 to 95.2 / 96.4 % / -366.3 (the gate
    alone 95.1 / 96.3 % / -366.6), gym 97.4 / 96.7 % / -281.3 to 97.7 / 97.0 % / -281.6; so both
    are the default (README, Measured).
-   **Pump cap** (``pump_cap``; inf: off): after the plan, a first control that would add
+   **Pump cap** (``pump_cap=0.1``, the default since 2026-12-22; inf: off): after the plan, a first control that would add
    energy (``u · θ̇ > 0``) is set to 0 when the observed ``h = θ̇²/(2a) + cos θ - 1`` (``a``
    as for the terminal energy term) is above the cap and cos θ ≤ ``pump_cap_max_cos`` (0.98):
    energy shaping's saturation, applied to the applied torque only
@@ -189,6 +189,9 @@ At every control step, for each instance:
    20 instances passed CaDM's rule only with the cap, 1 only without (6.5-7 N·m 0.919 to
    0.959, 7-7.5 N·m 0.894 to 0.965, 9+ N·m 0.614 to 0.641). On the 1000 development
    instances of seed 707, hanging down: 0.957 / 0.972 / -367.3 to 0.964 / 0.976 / -366.0.
+   At N = 10,000 (seed 0) against the defaults before: down 95.2 / 96.4 % / -366.3 to 96.0 /
+   97.1 % / -364.4 (90 instances pass CaDM's rule only with the cap, 7 only without; paired
+   return +1.9 ± 0.2), gym 97.7 / 97.0 % / -281.6 to 97.9 / 96.9 % / -281.6 (README, Measured).
    **Move suppression while held** (optional since the fifth-stage model, off by default:
    ``held_move_weight`` 0.01, ``held_move_chatter`` 2 N·m; measured with ``ft1``):
    short, light pendulums (l ≈ 0.45 m: fast dynamics, high torque gain) were held near
@@ -376,8 +379,9 @@ class LatentMPCConfig:
     terminal_energy_max_cos: float = 0.98
     #: energy cap on the applied torque (:mod:`vcnode.mpc.pump_cap`): a first control that
     #: would add energy (``u · θ̇ > 0``) is set to 0 where the observed ``θ̇²/(2a) + cos θ - 1``
-    #: (``a`` identified as for ``terminal_energy_weight``) is above this; inf: off
-    pump_cap: float = float("inf")
+    #: (``a`` identified as for ``terminal_energy_weight``) is above this; inf: off (the
+    #: default since 2026-12-22: 0.1)
+    pump_cap: float = 0.1
     #: ... only for instances whose current cos θ is at most this
     pump_cap_max_cos: float = 0.98
     #: bound the latent states by the encoder's range over admissible states
