@@ -6,9 +6,9 @@ the swing would just reach upright. A torque adds energy when it turns the same 
 pendulum (``u · θ̇ > 0``). The cap sets such a torque to zero once ``h`` (with the ``a`` the
 model identified, :func:`vcnode.mpc.heaviness.identified_gravity_acceleration`) is above
 ``cap``: the saturation of energy shaping, applied to the MPC's first control. Why: after a
-first swing that falls short, the planner pumped the next one to ``h`` ≈ 0.8 (median of the
+first swing that falls short, the planner pumped the next one to ``h`` ≈ 0.87 (median of the
 6.5-7 N·m pendulums from hanging down that energy shaping with the true parameters caught and
-it did not, 52 of 479 at N = 10,000, seed 0), more than braking near upright can take out,
+it did not, 50 of 479 at N = 10,000, seed 0), more than braking near upright can take out,
 and the pendulum went over the top; energy shaping stayed below 0.14.
 """
 
