@@ -573,7 +573,7 @@ class LatentMPCController:
             A, B, o, reused = self._gate(obs_history, u_history, A, B, o)
             if cfg.swing_torque_scale != 1.0 and cfg.swing_torque_min_gravity > 0:
                 self._identified_weight(A, B, o)  # before the offset corrections move o
-            if cfg.terminal_energy_weight > 0 or np.isfinite(cfg.pump_cap):
+            if cfg.terminal_energy_weight > 0 or cfg.pump_cap < np.inf:
                 self._identified_accel(A, o)
             # held near upright: the current and the last offset_steps observations
             recent = np.concatenate([xh[:, xh.shape[1] - min(cfg.offset_steps, xh.shape[1]):], obs[:, None]], axis=1)
@@ -640,7 +640,7 @@ class LatentMPCController:
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s
                 n_solves[sl] += best.n_solves
-            if np.isfinite(cfg.pump_cap):
+            if cfg.pump_cap < np.inf:
                 plans[:, 0], _ = cap_pumping(plans[:, 0], obs, self.accel, cfg.pump_cap, cfg.pump_cap_max_cos)
             # predicted latents of the plans under each instance's model (batched rollout)
             z_pred = rollout(A, B, o, z0, plans)
