@@ -19,7 +19,7 @@ replaced by what happened). Scored at horizons h = 4, 8, 12, 16:
 A model that is behind on the approach makes the MPC pump more than it should, and the
 pendulum arrives too fast to be caught (``over_the_top``).
 
-The last table is the model's torque authority (what ``LatentMPCConfig.swing_torque_scale``
+The last table is the model's torque authority (what ``PendulumSwingUp.swing_torque_scale``
 compensates): from the same states, every 6th step, more than 0.5 rad from upright, the spread
 of θ̇ between constant +2 and -2 N·m after k = 1, 4, 10 steps, the model's over the true
 system's (median and quartiles; above 1: the model credits the torque with more effect than it has).
@@ -34,7 +34,8 @@ import numpy as np
 import torch
 
 from vcnode.evaluate.breakdown import gravity_torque
-from vcnode.evaluate.control import ControlEvalConfig, draw_instances, episode_excitation, make_controller, success_cadm, success_strict
+from vcnode.evaluate.control import ControlEvalConfig, draw_instances, episode_excitation, make_controller
+from vcnode.mpc.pendulum.success import success_cadm, success_strict
 from vcnode.evaluate.failure_modes import MODES, episode_modes
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.closed_loop import run_batch

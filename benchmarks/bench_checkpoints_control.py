@@ -8,7 +8,7 @@ same instances, with the baseline (default: the shipped model) in the same
 run. Instances: those of ``vcnode-app evaluate control --seed S`` (``draw_instances``: g, m, l
 from the training distribution, Pendulum-v1 starts with ``--start gym`` or hanging down, the
 documented 30-step excitation, ``--excitation``), 200 steps, the default
-:class:`~vcnode.mpc.controllers.LatentMPCConfig`, run by the evaluation's own ``run_task`` on
+controller settings (:mod:`vcnode.mpc.tasks`), run by the evaluation's own ``run_task`` on
 the batched ``pendulum`` (the MuJoCo pendulum in ``compatible`` mode has the same equations).
 
 Columns: ``val_rmse`` (from the card), CaDM-rule and strict success over all instances and

@@ -1,9 +1,9 @@
-"""How well the identified model knows a pendulum's weight (:mod:`vcnode.mpc.heaviness`).
+"""How well the identified model knows a pendulum's weight (:mod:`vcnode.mpc.pendulum.heaviness`).
 
 Instances: the evaluation's (``draw_instances``, ``--instances`` of seed ``--seed``), from
 ``--start`` (``down`` or ``gym``) with the evaluation's pumping excitation for 30 steps. From that
 window the shipped model identifies (A, B, o), and
-:func:`~vcnode.mpc.heaviness.identified_gravity_torque` reads the gravity torque off it. The
+:func:`~vcnode.mpc.pendulum.heaviness.identified_gravity_torque` reads the gravity torque off it. The
 baseline is the truth, m·g·l/2 (N·m). The table gives the correlation and, per bin of the true
 value, the median and the 10th and 90th percentiles of the estimate. It is what
 ``LatentMPCConfig.swing_torque_min_gravity`` gates on.
@@ -25,7 +25,7 @@ from vcnode.models.predictor import Predictor
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import make_excitation
-from vcnode.mpc.heaviness import identified_gravity_torque
+from vcnode.mpc.pendulum.heaviness import identified_gravity_torque
 from vcnode.systems import get_system
 
 BINS = ((0, 3), (3, 4), (4, 5), (5, 6), (6, 8), (8, np.inf))

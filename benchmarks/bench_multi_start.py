@@ -1,6 +1,6 @@
-"""Multi-start SQP (``sqp_starts="shifted,high,low"``: everywhere, away from upright (the
-default, ``sqp_starts_max_cos=0.98``) and only below horizontal) against the single
-shifted-plan start (the baseline), on the same control steps, in the same run.
+"""Multi-start SQP (``sqp_starts="shifted,high,low"``: everywhere, and away from upright (the
+default, the pendulum task's ``multi_start_away``)) against the single shifted-plan start
+(the baseline), on the same control steps, in the same run.
 
 Inputs: E randomised pendulums (seed 5, gym starts) run in closed loop by the single-start learned
 controller; at steps 40, 80 and 120 the last 30 observed pairs and the current state, with
@@ -19,16 +19,14 @@ Run: ``python benchmarks/bench_multi_start.py [--model assets/models/mujoco-pend
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
-
 import numpy as np
 import torch
 
 from vcnode.data.randomize import sample_params
-from vcnode.evaluate.control import success_cadm
+from vcnode.mpc.pendulum.success import success_cadm
 from vcnode.models.ensemble import load_predictor
 from vcnode.mpc.closed_loop import run_batch
-from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+from vcnode.mpc.tasks import latent_mpc
 from vcnode.mpc.excitation import make_excitation
 from vcnode.systems.pendulum import Pendulum
 
@@ -50,8 +48,8 @@ def main() -> None:
     E = args.instances
     params = sample_params(system, E, rng)
     plans = {}
-    base = replace(LatentMPCConfig(), sqp_starts="shifted")
-    driver = LatentMPCController(model, base)
+    base = {"sqp_starts": "shifted"}
+    driver = latent_mpc(model, settings=base)
 
     def keep_plans(t: int) -> None:  # after step t: the previous plans of step t + 1
         if t + 1 in STEPS and driver.plans is not None:
@@ -61,12 +59,10 @@ def main() -> None:
                    excitation=make_excitation("pump", E, 0, 30), history=30, on_step=keep_plans)
     variants = {
         "single (baseline)": base,
-        "multi": replace(base, sqp_starts="shifted,high,low"),
-        "multi, cos θ ≤ 0.98": LatentMPCConfig(),
-        "multi, cos θ ≤ 0": replace(base, sqp_starts="shifted,high,low", sqp_starts_max_cos=0.0),
+        "multi": {"multi_start_away": False},
+        "multi, away (default)": {},
     }
-    assert LatentMPCConfig().sqp_starts == "shifted,high,low" and LatentMPCConfig().sqp_starts_max_cos == 0.98
-    probe = LatentMPCController(model, replace(base, offset_steps=0))
+    probe = latent_mpc(model, settings={**base, "offset_steps": 0})
     print(f"{E} instances, model {args.model}; planning ms per instance and step (median)")
     print(f"{'step':>5} {'variant':>18} {'planning ms':>12} {'ratio':>6} {'won by another':>15} "
           f"{'cost ratio median':>18} {'best':>6}")
@@ -76,12 +72,12 @@ def main() -> None:
         ident = model.identify(xh, uh)
         A, B, o = (np.asarray(m, dtype=np.float64) for m in (ident.A_d, ident.B_d, ident.o_d))
         z0 = np.asarray(model.encode(obs), dtype=np.float64)
-        target = np.broadcast_to(probe.gn_target, (E, 2))
+        target = np.broadcast_to(probe.zero, (E, len(probe.zero)))
         ref = None
         for name, cfg in variants.items():
             times = []
             for _ in range(REPEATS):  # same inputs, same plans; the median call's time
-                ctrl = LatentMPCController(model, cfg)
+                ctrl = latent_mpc(model, settings=cfg)
                 ctrl.plans = plans[t].copy() if t in plans else None
                 _, info = ctrl.act_batch(xh, uh, obs)
                 times.append(float(np.median(info.qp_s)) * 1e3)
@@ -108,7 +104,7 @@ def episodes(model, system, variants: dict, n: int) -> None:
     for start, state0 in starts.items():
         ref = None
         for name, cfg in variants.items():
-            ep = run_batch(system, params, state0, LatentMPCController(model, cfg), steps=200,
+            ep = run_batch(system, params, state0, latent_mpc(model, settings=cfg), steps=200,
                            excitation=make_excitation("pump", n, 0, 30), history=30)
             per_episode = float(np.median(np.nansum(ep.qp_s, axis=1)))
             ref = per_episode if ref is None else ref

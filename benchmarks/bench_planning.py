@@ -99,11 +99,13 @@ def main() -> None:
     from torch.func import jacrev, vmap
 
     from vcnode.models.ensemble import load_predictor
-    from vcnode.mpc.cost import R_TORQUE, factored_weights, gauss_newton_factors, riccati_terminal
+    from vcnode.mpc.cost import decoded_target, factored_weights, gauss_newton_factors, riccati_terminal
+    from vcnode.mpc.pendulum import PendulumSwingUp
     from vcnode.mpc.qp import condense, condense_factored
 
     torch.set_num_threads(1)
-    R = np.array([[R_TORQUE]])
+    task = PendulumSwingUp()
+    R = task.control_weight
     H, E = args.horizon, args.instances
     print(f"planning pieces of one Gauss–Newton step, {E} instances, horizon {H}, one thread (ms, median of {args.repeats})")
     print(f"{'model':48} {'nz':>3} {'piece':26} {'baseline':>9} {'ours':>8} {'ratio':>6} {'max rel diff':>12}")
@@ -130,7 +132,7 @@ def main() -> None:
         (x1, j1), t_ours = timed(lambda: model.decode_with_jacobian(flat), args.repeats)
         rows = [("decoder Jacobian", t_base, t_ours, max(rel(j0, j1), rel(x0, x1)))]
 
-        J, rho, z_t = gauss_newton_factors(model, z_bar, 1e-3, speed_weight=0.035)
+        J, rho, z_t = gauss_newton_factors(model, task, z_bar, 1e-3, decoded_target(model, task))
         Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), R, 4)
         dense, t_base = timed(lambda: condense(A, B, o, z0, z_t, factored_weights(J, rho), R, Qf, H, with_gamma=False),
                               args.repeats)

@@ -10,11 +10,13 @@ import sys
 import numpy as np
 import pytest
 
-from test_controllers import SHIPPED_MODEL
-from vcnode.evaluate.control import success_cadm, success_strict
+from conftest import SHIPPED_MODEL
+from vcnode.mpc.pendulum.success import success_cadm, success_strict
+
+pytestmark = pytest.mark.cli
 
 CLI = [sys.executable, "-m", "app.cli", "evaluate", "control"]
-METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "n"}
+METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "model_failures", "n"}
 LATENCY = {"identify_single", "identify_batched_per_instance", "qp", "qp_solve", "total_single"}
 
 
@@ -76,12 +78,14 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
         assert 0.0 < v["median"] <= v["p95"] < 10_000
     # one OSQP solve is part of a step's planning (which runs sqp_iterations of them)
     assert out["latency_ms"]["qp_solve"]["median"] <= out["latency_ms"]["qp"]["median"]
-    # the learned controller's full settings are recorded (the defaults change over time)
+    # the learned controller's full settings, core and task, are recorded (the defaults change over time)
     from dataclasses import asdict
 
-    from vcnode.mpc.controllers import LatentMPCConfig
+    from vcnode.mpc.core import LatentMPCConfig
+    from vcnode.mpc.pendulum import PendulumSwingUp
 
-    assert out["controller"] == json.loads(json.dumps(asdict(LatentMPCConfig())))
+    assert out["controller"] == json.loads(json.dumps({**asdict(LatentMPCConfig()), **asdict(PendulumSwingUp())}))
+    assert out["results"]["gym"]["vcnode"]["model_failures"] == 0
 
 
 def test_mpc_options_reach_the_controller_and_are_recorded(tmp_path):
@@ -89,12 +93,13 @@ def test_mpc_options_reach_the_controller_and_are_recorded(tmp_path):
     env = dict(os.environ, MUJOCO_GL="egl")
     proc = subprocess.run(CLI + ["--model", str(SHIPPED_MODEL), "--instances", "2", "--controllers", "vcnode",
                                  "--starts", "gym", "--workers", "1", "--json", "--no-progress",
-                                 "--mpc", "sqp_iterations=1", "--mpc", "ridge=0.01"],
+                                 "--mpc", "sqp_iterations=1", "--mpc", "ridge=0.01", "--mpc", "speed_weight=0.05"],
                           capture_output=True, text=True, env=env, cwd=repo, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
-    assert out["config"]["controller_options"] == {"sqp_iterations": 1, "ridge": 0.01}
+    assert out["config"]["controller_options"] == {"sqp_iterations": 1, "ridge": 0.01, "speed_weight": 0.05}
     assert out["controller"]["sqp_iterations"] == 1 and out["controller"]["ridge"] == 0.01
+    assert out["controller"]["speed_weight"] == 0.05  # a task setting
 
 
 def test_references_only_run_needs_no_model(tmp_path):

@@ -103,7 +103,7 @@ def test_control_recording_holds_the_capped_episodes_and_the_jsons_summary(contr
 
 def test_each_recorded_episode_is_consistent_and_is_the_real_closed_loop(control_run):
     from vcnode.data.randomize import sample_params
-    from vcnode.evaluate.control import success_cadm, success_strict
+    from vcnode.mpc.pendulum.success import success_cadm, success_strict
     from vcnode.mpc.closed_loop import run_batch
     from vcnode.mpc.energy_lqr import EnergyLQRController
     from vcnode.mpc.excitation import EnergyPumpExcitation

@@ -437,7 +437,7 @@ def run_mpc(
     controller=None,
     excitation: str = "pump",
 ) -> MPCResult:
-    """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.controllers.LatentMPCController`,
+    """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.core.LatentMPC` on the pendulum task,
     24-step plans) on the simulator with g (m/s²), m (kg), l (m).
 
     The episode is :func:`vcnode.mpc.closed_loop.run_batch`'s: start hanging down at rest
@@ -451,7 +451,7 @@ def run_mpc(
     """
     from vcnode.mpc.closed_loop import EXCITATION_STEPS, run_batch
     from vcnode.mpc.excitation import make_excitation
-    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
+    from vcnode.mpc.tasks import latent_mpc
 
     if steps <= EXCITATION_STEPS:
         raise ValueError(f"an MPC episode needs more than the {EXCITATION_STEPS} excitation steps, got steps={steps}")
@@ -460,8 +460,7 @@ def run_mpc(
         # the default controller; a model without an embedding calibration (an ensemble, a model
         # trained here and not calibrated) runs it without the embedding shift
         calibrated = getattr(predictor, "embedding_calibration", None) is not None
-        config = LatentMPCConfig(horizon=MPC_HORIZON)
-        controller = LatentMPCController(predictor, config if calibrated else replace(config, embedding_shift=0.0))
+        controller = latent_mpc(predictor, "pendulum", {} if calibrated else {"embedding_shift": 0.0}, horizon=MPC_HORIZON)
     horizon = int(controller.config.horizon)
     tap = _PlanTap(controller)
     sim.set_params(float(g), float(m), float(l))  # validates before anything runs
@@ -522,9 +521,9 @@ SUCCESS_RULE = "strict: |θ| < 0.1 rad and |θ̇| < 0.5 rad/s at each of the las
 
 
 def swing_up_success(states: np.ndarray) -> bool:
-    """The evaluation's strict rule (:func:`vcnode.evaluate.control.success_strict`) on the
+    """The evaluation's strict rule (:func:`vcnode.mpc.pendulum.success.success_strict`) on the
     closed-loop states (T+1, 2), θ wrapped to [-π, π)."""
-    from vcnode.evaluate.control import success_strict
+    from vcnode.mpc.pendulum.success import success_strict
 
     theta = angle_normalize(np.asarray(states[:, 0], dtype=np.float64))
     return bool(success_strict(theta[None], np.asarray(states[:, 1], dtype=np.float64)[None])[0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 HELP = ("MPC setting NAME=VALUE over the controller's defaults (repeatable), e.g. --mpc sqp_iterations=1; "
-        "names: the fields of vcnode.mpc.controllers.LatentMPCConfig.")
+        "names: the fields of vcnode.mpc.core.LatentMPCConfig and of the system's task (vcnode.mpc.tasks).")
 
 
 def mpc_option() -> list[str]:

@@ -55,9 +55,9 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   failure mode;
   :func:`vcnode.evaluate.breakdown.write_outcomes`)
 - ``config``: the :class:`ControlEvalConfig` used, field by field
-- ``controller``: the learned controller's full
-  :class:`~vcnode.mpc.controllers.LatentMPCConfig` (``--mpc`` options over the defaults of the
-  code that ran), or null without ``vcnode``
+- ``controller``: the learned controller's full settings, core
+  (:class:`~vcnode.mpc.core.LatentMPCConfig`) and task (:class:`~vcnode.mpc.pendulum.PendulumSwingUp`)
+  in one dict (``--mpc`` options over the defaults of the code that ran), or null without ``vcnode``
 """
 
 from __future__ import annotations
@@ -69,6 +69,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from vcnode.data.generate import check_writable
+from vcnode.data.randomize import sample_params
+from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
+from vcnode.evaluate.failure_modes import episode_modes, mode_fractions
+from vcnode.mpc.closed_loop import run_batch
+from vcnode.mpc.energy_lqr import EnergyLQRController
+from vcnode.mpc.excitation import check_excitation, excitation_actions, make_excitation
+from vcnode.mpc.pendulum.success import success_cadm, success_strict
+from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
+from vcnode.mpc.tasks import controller_settings, latent_mpc, settings_record
+from vcnode.systems import get_system
 
 CONTROLLERS = ("vcnode", "ilqr", "energy_lqr")
 STARTS = ("gym", "down")
@@ -106,28 +118,8 @@ class ControlEvalConfig:
     #: episodes recorded per controller and start set (the first instances)
     rrd_episodes: int = 50
     progress: bool = True
-    #: learned-controller settings (see vcnode.mpc.controllers.LatentMPCConfig)
+    #: learned-controller settings, ``--mpc`` names (see :mod:`vcnode.mpc.tasks`)
     controller_options: dict = field(default_factory=dict)
-
-
-#: CaDM's region: within π/3 of upright
-CADM_LIMIT = np.pi / 3
-
-
-def success_cadm(theta: np.ndarray, window: int = 100, limit: float = CADM_LIMIT) -> np.ndarray:
-    """CaDM's rule: |θ| < π/3 for ``window`` consecutive steps. ``theta (E, T)`` -> bool (E,)."""
-    inside = np.abs(theta) < limit
-    run = np.zeros(len(theta), dtype=int)
-    best = np.zeros(len(theta), dtype=int)
-    for t in range(theta.shape[1]):
-        run = np.where(inside[:, t], run + 1, 0)
-        best = np.maximum(best, run)
-    return best >= window
-
-
-def success_strict(theta: np.ndarray, theta_dot: np.ndarray, last: int = 50) -> np.ndarray:
-    """|θ| < 0.1 and |θ̇| < 0.5 at each of the last ``last`` states. ``(E, T)`` -> bool (E,)."""
-    return np.all(np.abs(theta[:, -last:]) < 0.1, axis=1) & np.all(np.abs(theta_dot[:, -last:]) < 0.5, axis=1)
 
 
 # ----------------------------------------------------------------------------- workers
@@ -150,27 +142,18 @@ def _predictor(path: str):
     return _MODEL_CACHE[path]
 
 
-def _mpc_config(cfg: ControlEvalConfig):
-    """The learned controller's config: ``controller_options`` over the defaults, with the
-    evaluation's horizon and history; ``ValueError`` for a bad option."""
-    from vcnode.mpc.controllers import mpc_config
-
-    return mpc_config(cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps)
+def _mpc_settings(cfg: ControlEvalConfig) -> dict:
+    """The learned controller's ``--mpc`` settings with the evaluation's horizon and history."""
+    return dict(settings=cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps)
 
 
 def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
     """Build controller ``name`` for instances with ``params (E, 3)``."""
     if name == "vcnode":
-        from vcnode.mpc.controllers import LatentMPCController
-
-        return LatentMPCController(_predictor(cfg.model), _mpc_config(cfg))
+        return latent_mpc(_predictor(cfg.model), cfg.system, **_mpc_settings(cfg))
     if name == "ilqr":
-        from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
-
         return ILQRController(params, ILQRConfig(horizon=cfg.horizon))
     if name == "energy_lqr":
-        from vcnode.mpc.energy_lqr import EnergyLQRController
-
         return EnergyLQRController(params)
     raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
 
@@ -180,9 +163,6 @@ def draw_instances(system, n: int, seed: int, excitation_steps: int) -> tuple[np
     start states ``{start: (n, ds)}`` for every start set (seed ``seed + 1``) and the Perlin
     excitation torques ``(n, excitation_steps, du)`` (seed ``seed + 2``; used by
     ``excitation="perlin"``, see :func:`episode_excitation`)."""
-    from vcnode.data.randomize import sample_params
-    from vcnode.mpc.closed_loop import excitation_actions
-
     params = sample_params(system, n, np.random.default_rng(seed))
     starts = {s: system.initial_state(np.random.default_rng(seed + 1), n, s) for s in STARTS}
     return params, starts, excitation_actions(seed + 2, n, excitation_steps)
@@ -192,8 +172,6 @@ def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray):
     """The excitation of ``cfg.excitation`` for a chunk whose Perlin torques (from
     :func:`draw_instances`) are ``perlin_torques (E, excitation_steps, du)``; ``ValueError``
     for an unknown kind."""
-    from vcnode.mpc.excitation import make_excitation
-
     return make_excitation(cfg.excitation, len(perlin_torques), 0, cfg.excitation_steps, torques=perlin_torques)
 
 
@@ -201,10 +179,6 @@ def run_task(task: dict) -> dict:
     """One controller on a chunk of instances: ``task`` = ``cfg``, ``start``, ``controller``,
     ``index (E,)``, ``params (E, P)``, ``state0 (E, ds)``, ``excitation (E, n_exc, du)``; returns
     per-instance ``returns``, ``cadm``, ``strict``, ``mode`` (:mod:`vcnode.evaluate.failure_modes`), ``safe`` and the latency and trace arrays."""
-    from vcnode.evaluate.failure_modes import episode_modes
-    from vcnode.mpc.closed_loop import run_batch
-    from vcnode.systems import get_system
-
     cfg: ControlEvalConfig = task["cfg"]
     system = get_system(cfg.system)
     params, state0, exc = task["params"], task["state0"], task["excitation"]
@@ -225,6 +199,7 @@ def run_task(task: dict) -> dict:
         "strict": strict,
         "mode": episode_modes(theta, cadm, strict, ep.excitation_steps),
         "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
+        "model_failures": np.array([getattr(controller, "model_failures", 0)]),
         "qp_s": ep.qp_s[:, ctrl].ravel(),
         "solve_s": ep.solve_s[:, ctrl].ravel(),
         "identify_per_instance_s": ep.identify_s[ctrl] / len(params),
@@ -250,9 +225,6 @@ def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray
     controlled steps, this process). Returns ``{"identify_s", "qp_s"}`` arrays."""
     import torch
 
-    from vcnode.mpc.closed_loop import run_batch
-    from vcnode.systems import get_system
-
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in the workers
     controller = make_controller("vcnode", params[:1], cfg)
@@ -269,8 +241,6 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     """Run the evaluation described in the module docstring; returns the JSON-safe dict."""
     from tqdm import tqdm
 
-    from vcnode.systems import get_system
-
     if cfg.instances < 1:
         raise ValueError(f"instances must be at least 1, got {cfg.instances}")
     for c in cfg.controllers:
@@ -279,22 +249,17 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     for s in cfg.starts:
         if s not in STARTS:
             raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
-    from vcnode.mpc.excitation import check_excitation
-
     check_excitation(cfg.excitation)
     if cfg.rrd:
         from vcnode.recording.log_eval import check_eval_path
 
         check_eval_path(cfg.rrd)  # RecordingError (a ValueError) before any work
     if cfg.outcomes:
-        from vcnode.data.generate import check_writable
-
         check_writable(cfg.outcomes)  # DatasetError (a ValueError) before any work
     if "vcnode" in cfg.controllers:
-        from vcnode.mpc.embedding_shift import embedding_shift_for
-
-        mpc = _mpc_config(cfg)  # fail early on a bad option,
-        embedding_shift_for(_predictor(cfg.model), mpc.embedding_shift)  # with the checkpoint's own message, and on a missing calibration
+        # fail early on a bad option, with the checkpoint's own message, and on a missing calibration
+        controller_settings(cfg.controller_options, cfg.system)
+        make_controller("vcnode", np.zeros((1, 3)), cfg)
     t_start = time.perf_counter()
     system = get_system(cfg.system)
     N = cfg.instances
@@ -349,6 +314,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
                 "return_mean": float(m["returns"].mean()),
                 "return_std": float(m["returns"].std()),
                 "safe_action_rate": float(m["safe"].mean()),
+                "model_failures": int(sum(int(o["model_failures"].sum()) for o in outs)),
                 "n": int(len(m["returns"])),
             }
     latency = None
@@ -366,9 +332,6 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
     png = None
     if cfg.png:
         png = str(write_figure(cfg.png, merged, cfg))
-    from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
-    from vcnode.evaluate.failure_modes import mode_fractions
-
     per_instance = {key: {k: m[k] for k in ("returns", "cadm", "strict", "mode")} for key, m in merged.items()}
     if cfg.outcomes:
         write_outcomes(cfg.outcomes, params, tuple(system.param_names),
@@ -396,7 +359,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
         "rrd": cfg.rrd or None,
         "outcomes": cfg.outcomes or None,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
-        "controller": asdict(_mpc_config(cfg)) if "vcnode" in cfg.controllers else None,
+        "controller": settings_record(make_controller("vcnode", params[:1], cfg)) if "vcnode" in cfg.controllers else None,
     }
     if cfg.rrd:
         from vcnode.recording.log_eval import record_control_eval
@@ -449,5 +412,5 @@ def write_figure(path: str | Path, merged: dict, cfg: ControlEvalConfig) -> Path
     return path
 
 
-__all__ = ["CONTROLLERS", "STARTS", "ControlEvalConfig", "draw_instances", "evaluate_control", "run_task", "success_cadm",
-           "success_strict", "write_figure"]
+__all__ = ["CONTROLLERS", "STARTS", "ControlEvalConfig", "draw_instances", "evaluate_control", "run_task",
+           "write_figure"]

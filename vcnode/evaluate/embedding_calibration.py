@@ -10,7 +10,7 @@ when the observation that follows it (the current state when a controller identi
 that window) has cos θ above ``max_cos``, else to ``away``; the two means are the
 calibration (:class:`vcnode.models.embedding_calibration.EmbeddingCalibration`). The
 reference controller only makes data, like a data generator; the planner that uses the
-calibration (:mod:`vcnode.mpc.embedding_shift`) still plans with the learned model alone.
+calibration (:mod:`vcnode.mpc.pendulum.embedding_shift`) still plans with the learned model alone.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vcnode.evaluate.control import CADM_LIMIT
+from vcnode.mpc.pendulum.success import CADM_LIMIT
 
 MODES = ("held", "held_off", "over_the_top", "fell_back", "late", "never_up")
 #: CaDM's region (|θ| below this, rad), the one its success rule counts

@@ -9,7 +9,7 @@ posterior embeddings, each ``(E,)`` with E the model's ``embed_dim``:
 
 and ``max_cos`` itself and ``provenance`` (how they were measured: command, seed, instances,
 window counts). :mod:`vcnode.evaluate.embedding_calibration` measures them;
-:mod:`vcnode.mpc.embedding_shift` uses ``direction = held - away``. The file is plain JSON (no pickle); a malformed or foreign one
+:mod:`vcnode.mpc.pendulum.embedding_shift` uses ``direction = held - away``. The file is plain JSON (no pickle); a malformed or foreign one
 raises :class:`vcnode.models.checkpoint.CheckpointError` naming the file and the problem.
 """
 

@@ -68,7 +68,7 @@ class EnsemblePredictor:
             raise ValueError(f"z must end with an axis of size {self.latent_dim}; got {z.shape}")
         return [z[..., a:b] for a, b in zip(self.cuts[:-1], self.cuts[1:])]
 
-    #: an ensemble has no single embedding, so no calibration of it (see :mod:`vcnode.mpc.embedding_shift`)
+    #: an ensemble has no single embedding, so no calibration of it (see :mod:`vcnode.mpc.pendulum.embedding_shift`)
     embedding_calibration = None
 
     def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None) -> Identified:

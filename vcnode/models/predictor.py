@@ -81,7 +81,7 @@ class Predictor:
 
         ``d_shift (B, E)``: added to the posterior mean of the embedding before it becomes the
         latent system (``d_mean`` in the result is the moved one); for models with an embedding
-        only (see :mod:`vcnode.mpc.embedding_shift`)."""
+        only (see :mod:`vcnode.mpc.pendulum.embedding_shift`)."""
         x = self._x(x_hist, "x_hist", 3)
         u = self._u(u_hist, "u_hist", x.shape[0])
         if d_shift is None:

@@ -15,7 +15,7 @@ Cost per step is Pendulum-v1's ``normalize(θ)² + 0.1 θ̇² + 0.001 τ²`` of 
 *before* the step and the clipped torque; the return is minus its sum (Gymnasium's).
 
 Controllers: anything with ``act_batch(obs_history, u_history, obs) -> (u (E,du), info)``
-and ``reset(n)`` (n: number of instances); ``info`` may be a :class:`~vcnode.mpc.controllers.StepInfo`
+and ``reset(n)`` (n: number of instances); ``info`` may be a :class:`~vcnode.mpc.core.StepInfo`
 (timings and solver status are then recorded) or a dict (ignored).
 """
 

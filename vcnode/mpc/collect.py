@@ -51,6 +51,8 @@ import numpy as np
 
 from vcnode.data.generate import Dataset, DatasetError
 from vcnode.data.randomize import DISTRIBUTIONS
+from vcnode.mpc.core import LatentMPC
+from vcnode.mpc.tasks import controller_settings
 
 STARTS = ("gym", "down", "mixed")
 POLICIES = ("mpc", "ilqr")
@@ -81,8 +83,8 @@ class CollectConfig:
     min_gravity_torque: float = 0.0
     #: spread of g, m, l over 0.4-1.6 x nominal: "normal" (training's) or "uniform"
     params: str = "normal"
-    #: settings of the controlling MPC that differ from the
-    #: :class:`~vcnode.mpc.controllers.LatentMPCConfig` defaults (name -> number or string);
+    #: settings of the controlling MPC that differ from the defaults (``--mpc`` names, core and
+    #: task, :mod:`vcnode.mpc.tasks`; name -> number or string);
     #: the defaults change as the controller improves, so a file records its full controller
     #: config too (``config["controller"]``)
     mpc: dict = field(default_factory=dict)
@@ -136,12 +138,10 @@ class CollectConfig:
         return " ".join(shlex.quote(p) for p in parts)
 
     def controller_config(self):
-        """The :class:`~vcnode.mpc.controllers.LatentMPCConfig` that controls; raises
-        :class:`DatasetError` for an unknown or badly typed setting in ``mpc``."""
-        from vcnode.mpc.controllers import mpc_config
-
+        """``(LatentMPCConfig, task)`` of the controlling MPC; raises :class:`DatasetError`
+        for an unknown or badly typed setting in ``mpc``."""
         try:
-            return mpc_config(self.mpc, horizon=self.horizon, history=self.excitation_steps)
+            return controller_settings(self.mpc, self.system, horizon=self.horizon, history=self.excitation_steps)
         except ValueError as exc:
             raise DatasetError(str(exc)) from None
 
@@ -202,7 +202,6 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     from vcnode.data.excitation import perlin_noise
     from vcnode.data.randomize import sample_params
     from vcnode.mpc.closed_loop import excitation_actions, run_batch
-    from vcnode.mpc.controllers import LatentMPCController
     from vcnode.systems import get_system
 
     torch.set_num_threads(1)
@@ -228,7 +227,8 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
 
         base = ILQRController(params, ILQRConfig(horizon=cfg.horizon))
     else:
-        base = LatentMPCController(_predictor(cfg.model), cfg.controller_config())
+        config, mpc_task = cfg.controller_config()
+        base = LatentMPC(_predictor(cfg.model), mpc_task, config)
     ep = run_batch(system, params, state0, NoisyController(base, noise, cfg.excitation_steps),
                    steps=control_steps, excitation=excitation, history=cfg.excitation_steps)
     u = np.concatenate([ep.u, np.zeros((n, 1, ep.u.shape[-1]))], axis=1)  # last action never applied
@@ -271,7 +271,7 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
                     results.append(r)
                     bar.update(t["n"])
     cat = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    controller = asdict(cfg.controller_config()) if cfg.policy == "mpc" else dict(
+    controller = {k: v for part in cfg.controller_config() for k, v in asdict(part).items()} if cfg.policy == "mpc" else dict(
         kind="ilqr", **asdict(ILQRConfig(horizon=cfg.horizon)))
     config = dict(asdict(cfg), kind="mpc-collect", model_weights_sha256=weights_sha256, controller=controller,
                   command=cfg.command(out or "OUT.npz"))

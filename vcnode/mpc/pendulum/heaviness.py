@@ -1,16 +1,12 @@
-"""How heavy the identified latent model thinks a pendulum is, in N·m.
+"""How heavy the identified latent model thinks a pendulum is.
 
 For the pendulum ``θ̈ = 3g/(2l)·sin θ + 3u/(m·l²)`` (θ from upright), the ratio of the speed
 gravity adds at horizontal to the speed a torque ``u`` adds is ``(m·g·l/2) / u``: the gravity
-torque that the torque limit has to beat (``vcnode.evaluate.breakdown.gravity_torque``).
-:func:`identified_gravity_torque` reads that ratio off one step of the identified discrete-time
-latent system ``z' = A z + B u + o`` from the two horizontal states, decoded, so it uses the
-learned model and nothing else. The model credits the torque with more effect than it has
-(``benchmarks/bench_approach_bias.py``), so the estimate is compressed. From the 30 pumping steps
-of 400 pendulums hanging down (seed 777; ``benchmarks/bench_identified_weight.py``), it
-correlated 0.94 with the true ``m·g·l/2``. The medians per true bin 0–3, 3–4, 4–5, 5–6, 6–8
-and 8+ N·m were 2.5, 3.0, 3.5, 4.1, 4.5 and 5.1. From Gymnasium's starts the windows cover
-other parts of the swing and the correlation was 0.66 (medians 2.4, 2.8, 3.0, 3.2, 3.8, 4.0).
+torque the torque limit has to beat. :func:`identified_gravity_torque` reads that ratio off one
+step of the identified latent system ``z' = A z + B u + o`` from the two horizontal states,
+decoded, and :func:`identified_gravity_acceleration` gravity's acceleration there: both use the
+learned model and nothing else. How well they track the truth:
+``benchmarks/bench_identified_weight.py``.
 """
 
 from __future__ import annotations

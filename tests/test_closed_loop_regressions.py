@@ -1,0 +1,82 @@
+"""Closed-loop regression cases of the learned MPC on particular instances, each with where it
+came from. A rate over several seeds, not one episode, wherever the outcome of one episode
+can turn on the last bits of the arithmetic.
+
+- **The refactor's torques** (``tests/data/latent_mpc_pre_refactor.npz``): 6 instances of
+  ``draw_instances(Pendulum(), 6, seed=4444, 30)`` from both start sets, 200 steps with the
+  energy-pumping excitation, run by the controller of commit 4887723 (before the core/task
+  split) with its defaults; today's core with the pendulum task must apply the same torques.
+- **A nominal pendulum hanging down** (g 10, m 1, l 1) after open-loop Perlin excitation seeds:
+  seed 1 on mujoco-pendulum (single episode), seeds 0–5 through Gymnasium's own Pendulum-v1
+  (at least 5 held), seeds 0–11 batched (at least 10 held). With the shipped model all 12
+  seeds were held when these cases were written.
+"""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from vcnode.mpc.closed_loop import excitation_actions, run_batch, run_env_episode
+from vcnode.mpc.excitation import make_excitation
+from vcnode.mpc.pendulum.success import success_strict
+from vcnode.mpc.tasks import latent_mpc
+from vcnode.systems import get_system
+from vcnode.systems.pendulum import Pendulum
+
+pytestmark = pytest.mark.closed_loop
+
+NOMINAL = np.array([[10.0, 1.0, 1.0]])
+DOWN = np.array([[np.pi, 0.0]])
+SWING_SEED = 1
+PRE_REFACTOR = Path(__file__).parent / "data" / "latent_mpc_pre_refactor.npz"
+
+
+def _strict(ep) -> bool:
+    return bool(success_strict(ep.theta, ep.state[..., 1])[0])
+
+
+@pytest.mark.parametrize("start", ["gym", "down"])
+def test_the_core_and_pendulum_task_apply_the_pre_refactor_torques(shipped_predictor, start):
+    ref = np.load(PRE_REFACTOR)
+    E = len(ref["params"])
+    ep = run_batch(Pendulum(), ref["params"], ref[f"{start}_state0"], latent_mpc(shipped_predictor), steps=200,
+                   excitation=make_excitation("pump", E, 0, 30), history=30)
+    # the same arithmetic in the same order: equal to the last bit on the machine that wrote the
+    # file; the tolerance allows another CPU's float rounding over the first 60 controlled steps
+    np.testing.assert_allclose(ep.u[:, :90, 0], ref[f"{start}_u"][:, :90], atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def learned(shipped_predictor):
+    return latent_mpc(shipped_predictor)
+
+
+def test_learned_mpc_swings_up_and_holds_on_mujoco_pendulum(learned):
+    ep = run_batch(get_system("mujoco-pendulum"), NOMINAL, DOWN, learned, steps=200,
+                   excitation=excitation_actions(SWING_SEED, 1))
+    assert _strict(ep), f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
+    assert not ep.used_safe_action[0, 30:].any()
+
+
+def test_learned_mpc_swings_up_and_holds_on_gymnasium_pendulum_v1(learned):
+    """Through Gymnasium's own ``reset``/``step`` (float32 observations): a nominal pendulum
+    after each of 6 excitation seeds. A rate, not one episode: near upright the closed loop
+    can settle either still or into a slow ±0.15 rad cycle, and which one a single episode
+    ends in can turn on the last bits of the arithmetic (it did between two CPUs)."""
+    env = gym.make("Pendulum-v1")
+    eps = [run_env_episode(env, NOMINAL[0], DOWN[0], learned, steps=200, excitation=excitation_actions(s, 1)[0])
+           for s in range(6)]
+    env.close()
+    ok = [_strict(ep) for ep in eps]
+    assert sum(ok) >= 5, [f"{np.abs(ep.theta[0, -50:]).max():.3f}" for ep in eps]
+
+
+def test_learned_mpc_swing_up_rate_over_excitation_seeds(learned):
+    seeds = range(12)
+    exc = np.concatenate([excitation_actions(s, 1) for s in seeds])
+    n = len(exc)
+    ep = run_batch(Pendulum(), np.repeat(NOMINAL, n, 0), np.repeat(DOWN, n, 0), learned, steps=200, excitation=exc)
+    ok = success_strict(ep.theta, ep.state[..., 1])
+    assert ok.sum() >= 10, f"strict successes {ok.astype(int)}"

@@ -1,0 +1,290 @@
+"""The latent MPC: identify, lift, solve a convex QP, apply the first control; batched.
+
+At every control step, for each of ``E`` instances of a task (:class:`vcnode.mpc.task.Task`):
+
+1. **Identify** the discrete latent system ``z' = A z + B u + o`` from the last ``history``
+   observed ``(x, u)`` pairs (one batched model call, the only call that is guarded: a failure
+   gives every instance the safe action and is counted in :attr:`LatentMPC.model_failures`).
+   A window in which nothing moves (:func:`context_excitation` below ``min_excitation``)
+   identifies nothing, so such an instance keeps the system from its last informative window.
+2. **Correct the offset** where the instance has been in the task's near-target region for
+   the last ``offset_steps`` observations: a constant input disturbance ``d̂``, the least-squares
+   fit of the model's one-step latent residuals over those transitions, is added as ``B d̂`` to
+   ``o`` (offset-free MPC); there the residual's zero is also the autoencoder's round-trip error
+   at the observed state (:func:`vcnode.mpc.cost.round_trip_target`).
+3. **Lift** ``z_0 = encode(x)`` and **plan** by SQP (:class:`vcnode.mpc.sqp.SQPPlanner`):
+   ``sqp_iterations`` rounds of Gauss–Newton lifting of the task's stage cost along the plan,
+   the Riccati terminal over ``2^terminal_doublings`` steps, and the condensed QP on one OSQP
+   workspace (set up once, warm-started), from the shifted previous plan and, for the
+   instances the task lets explore, from the constant plans in ``sqp_starts``.
+4. **Apply** the first control; where a QP fails the instance takes the safe plan (its
+   previous plan shifted), so repeated failures keep shifting it.
+
+The task's shaping hooks (:class:`vcnode.mpc.task.Shaping`) may adjust the identification and
+the planned system, add a terminal term, pick who explores and filter the applied action.
+Sizes, bounds and costs come from the task; the core reads no observation index.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vcnode.mpc.cost import decoded_target, round_trip_target
+from vcnode.mpc.qp import LatentQP, QPSettings
+from vcnode.mpc.sqp import SQPPlanner, check_starts, no_plan, rollout
+from vcnode.mpc.task import Task
+
+
+class IdentifyingModel(Protocol):
+    """What the core needs from :class:`vcnode.models.predictor.Predictor`."""
+
+    latent_dim: int
+
+    def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None): ...
+
+    def encode(self, x: np.ndarray) -> np.ndarray: ...
+
+    def decode(self, z: np.ndarray) -> np.ndarray: ...
+
+    def decode_with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class LatentMPCConfig:
+    """Settings of :class:`LatentMPC` (the task's own settings live in its task)."""
+
+    #: MPC horizon in control steps (the paper: 24)
+    horizon: int = 24
+    #: observed steps identified from (the model's context: 30)
+    history: int = 30
+    #: lift-and-solve rounds per step
+    sqp_iterations: int = 3
+    #: the SQP's starting plans, comma-separated: "shifted" first, then any of "high", "low", "zero"
+    sqp_starts: str = "shifted,high,low"
+    #: relative ridge of the Gauss–Newton stage weights
+    ridge: float = 1e-3
+    #: the terminal cost-to-go covers 2^this steps past the horizon (0: the last stage's weight)
+    terminal_doublings: int = 4
+    #: persistent-excitation gate: windows that move less than this keep the last informative model (0: off)
+    min_excitation: float = 0.1
+    #: offset-free correction from this many observed transitions in the near-target region (0: off)
+    offset_steps: int = 5
+    #: instances condensed together (memory: chunk · (H·nz)·(H·nu) floats)
+    chunk: int = 512
+    qp: QPSettings = field(default_factory=QPSettings)
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "history", "sqp_iterations", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("ridge", "terminal_doublings", "min_excitation", "offset_steps"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and at least 0, got {value}")
+        check_starts(self.sqp_starts)
+
+
+@dataclass
+class StepInfo:
+    """Per-step diagnostics of a batch of E instances.
+
+    ``identify_s``: wall time of identification and corrections (s); ``qp_s (E,)``: each
+    instance's planning time (its share of the batched work plus its solves), s; ``solve_s (E,)``:
+    mean time of one OSQP solve (NaN where none ran), s; ``solved``, ``used_safe_action (E,)``;
+    ``status`` E strings; ``plan (E, H, nu)``; ``z_pred (E, H, nz)`` predicted z_1..z_H;
+    ``reused_model (E,)``: kept model used (uninformative window); ``model_error``: the guarded
+    model call's error this step, or None."""
+
+    identify_s: float
+    qp_s: np.ndarray
+    solve_s: np.ndarray
+    solved: np.ndarray
+    used_safe_action: np.ndarray
+    status: list[str]
+    plan: np.ndarray
+    z_pred: np.ndarray
+    reused_model: np.ndarray
+    model_error: str | None = None
+
+
+def context_excitation(obs_history: np.ndarray, u_history: np.ndarray) -> np.ndarray:
+    """How much a window moves, per instance: ``sqrt(Σ_d var_t x_d) + sqrt(Σ_d var_t u_d)``
+    over ``(E, N, ·)`` windows (raw units), shape (E,). Zero for a constant window."""
+    x = np.asarray(obs_history, dtype=np.float64)
+    u = np.asarray(u_history, dtype=np.float64)
+    return np.sqrt(x.var(axis=1).sum(axis=-1)) + np.sqrt(u.var(axis=1).sum(axis=-1))
+
+
+def _finite(*arrays: np.ndarray) -> np.ndarray:
+    """(E,) rows finite in every array."""
+    return np.logical_and.reduce([np.all(np.isfinite(a.reshape(len(a), -1)), axis=1) for a in arrays])
+
+
+class LatentMPC:
+    """Receding-horizon MPC of ``task`` in the latent space of ``model`` (see the module docstring)."""
+
+    name = "vcnode"
+    needs_history = True
+
+    def __init__(self, model: IdentifyingModel, task: Task, config: LatentMPCConfig | None = None) -> None:
+        self.model, self.task = model, task
+        self.config = cfg = config or LatentMPCConfig()
+        self.nz, self.nu = int(model.latent_dim), int(task.act_dim)
+        self.qp = LatentQP(self.nz, self.nu, cfg.horizon, task.u_low, task.u_high, settings=cfg.qp)
+        self.planner = SQPPlanner(model, task, self.qp, cfg.sqp_iterations, cfg.sqp_starts, cfg.ridge,
+                                  cfg.terminal_doublings)
+        self.shaping = task.shaping(model)
+        #: (p,) the residual's zero away from the target (:func:`vcnode.mpc.cost.decoded_target`)
+        self.zero = decoded_target(model, task)
+        self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
+        self.models: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kept (A, B, o)
+        #: steps on which the guarded model call failed (every instance then took the safe action)
+        self.model_failures = 0
+
+    def reset(self, n: int | None = None) -> None:
+        """Forget previous plans and kept models (start of new episodes)."""
+        self.plans = None if n is None else np.full((n, self.config.horizon, self.nu), np.nan)
+        self.models = None
+        self.shaping.reset(n)
+
+    def act_batch(self, obs_history: np.ndarray, u_history: np.ndarray,
+                  obs: np.ndarray) -> tuple[np.ndarray, StepInfo]:
+        """First controls ``(E, nu)`` for the windows ``obs_history (E, N, dx)``, ``u_history
+        (E, N, nu)`` (``u_history[:, k]`` applied at ``obs_history[:, k]``) and the current
+        ``obs (E, dx)``, raw units. Raises ``ValueError`` for mismatched shapes only."""
+        cfg, task = self.config, self.task
+        H, nz, nu = cfg.horizon, self.nz, self.nu
+        obs = np.asarray(obs, dtype=np.float64)
+        xh = np.asarray(obs_history, dtype=np.float64)
+        uh = np.asarray(u_history, dtype=np.float64)
+        E = len(obs)
+        if xh.ndim != 3 or uh.ndim != 3 or len(xh) != E or len(uh) != E:
+            raise ValueError(f"expected obs_history (E,N,dx), u_history (E,N,du) with E={E}; got {xh.shape}, {uh.shape}")
+        if self.plans is None or len(self.plans) != E:
+            self.plans = np.full((E, H, nu), np.nan)
+        plans = np.empty((E, H, nu))
+        z_pred = np.full((E, H, nz), np.nan)
+        qp_s, osqp_s, n_solves = np.zeros(E), np.zeros(E), np.zeros(E)
+        solved = np.zeros(E, dtype=bool)
+        status = ["not_run"] * E
+
+        t0 = time.perf_counter()
+        # non-finite inputs never reach the model: their system stays NaN and they take the safe action
+        ok = _finite(xh, uh, obs)
+        A, B = np.full((E, nz, nz), np.nan), np.full((E, nz, nu), np.nan)
+        o, z0 = np.full((E, nz), np.nan), np.full((E, nz), np.nan)
+        error = None
+        if ok.any():
+            try:
+                ident = self.shaping.identify(self.model, xh, uh, ok)
+                z_ok = self.model.encode(obs[ok])
+            except Exception as exc:  # noqa: BLE001 - the guarded model call; counted and reported
+                error = f"model_error: {type(exc).__name__}: {exc}"
+                self.model_failures += 1
+            else:
+                A[ok], B[ok], o[ok] = ident.A_d, ident.B_d, ident.o_d
+                z0[ok] = z_ok
+        A, B, o, reused = self._gate(xh, uh, A, B, o)
+        self.shaping.identified(A, B, o)
+        k = min(cfg.offset_steps, xh.shape[1])
+        near = np.all(task.near_target(np.concatenate([xh[:, xh.shape[1] - k:], obs[:, None]], axis=1)), axis=1)
+        if cfg.offset_steps > 0 and near.any():
+            o = o.copy()
+            o[near] += self._offset_correction(xh[near, -k:], uh[near, -k:], obs[near], A[near], B[near], o[near])
+        B, o = self.shaping.adjust(obs, A, B, o, near)
+        identify_s = time.perf_counter() - t0
+
+        if error is not None:
+            reused = np.zeros(E, dtype=bool)
+            for i in range(E):
+                plans[i] = self.qp.safe_plan(no_plan(self._previous(i), H, nu))
+                status[i] = error
+        else:
+            zero = np.broadcast_to(self.zero, (E, len(self.zero))).copy()
+            if near.any():
+                zero[near] = round_trip_target(self.model, task, obs[near])
+            explore = self.shaping.explore(obs)
+            terminal = self.shaping.terminal(obs)
+            for lo in range(0, E, cfg.chunk):
+                sl = slice(lo, min(E, lo + cfg.chunk))
+                tc = time.perf_counter()
+                finite = _finite(A[sl], B[sl], o[sl], z0[sl])
+                Ac, Bc = np.where(finite[:, None, None], A[sl], 0.0), np.where(finite[:, None, None], B[sl], 0.0)
+                oc, zc = np.where(finite[:, None], o[sl], 0.0), np.where(finite[:, None], z0[sl], 0.0)
+                prev = [self._previous(i) for i in range(sl.start, sl.stop)]
+                shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
+                qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
+                best = self.planner.plan(Ac, Bc, oc, zc, zero[sl], shifted, prev, finite, explore=explore[sl],
+                                         terminal=None if terminal is None else terminal.take(sl))
+                plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
+                qp_s[sl] += best.qp_s
+                osqp_s[sl] += best.osqp_s
+                n_solves[sl] += best.n_solves
+            plans[:, 0] = self.shaping.filter_action(plans[:, 0], obs)
+            z_pred = rollout(A, B, o, z0, plans)
+        self.plans = plans
+        info = StepInfo(identify_s=identify_s, qp_s=qp_s,
+                        solve_s=np.where(n_solves > 0, osqp_s / np.maximum(n_solves, 1), np.nan),
+                        solved=solved, used_safe_action=~solved, status=status, plan=plans, z_pred=z_pred,
+                        reused_model=reused, model_error=error)
+        return plans[:, 0, :].copy(), info
+
+    def act(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, dict]:
+        """One instance: ``obs_history (N, dx)``, ``u_history (N, nu)``, ``obs (dx,)`` ->
+        ``(u (nu,), info)``, info keys ``identify_s, qp_s, solved, used_safe_action, status,
+        plan (H, nu), reused_model``."""
+        if self.plans is not None and len(self.plans) != 1:
+            self.plans = None
+        u, info = self.act_batch(np.asarray(obs_history)[None], np.asarray(u_history)[None], np.asarray(obs)[None])
+        return u[0], {"identify_s": info.identify_s, "qp_s": float(info.qp_s[0]), "solved": bool(info.solved[0]),
+                      "used_safe_action": bool(info.used_safe_action[0]), "status": info.status[0],
+                      "plan": info.plan[0], "reused_model": bool(info.reused_model[0])}
+
+    def _offset_correction(self, xh, uh, obs, A, B, o) -> np.ndarray:
+        """``B d̂ (e, nz)``: ``d̂`` the least-squares input disturbance of the model's mean latent
+        one-step residual ``z_{j+1} - (A z_j + B u_j + o)`` over the transitions of ``xh (e,k,dx)``,
+        ``uh (e,k,nu)`` (the last one ends at ``obs``); zero where unavailable."""
+        e, nz = o.shape
+        d = np.zeros((e, nz))
+        x_seq = np.concatenate([xh, obs[:, None]], axis=1)  # (e, k+1, dx)
+        ok = _finite(x_seq, A)
+        if not ok.any():
+            return d
+        z = np.asarray(self.model.encode(x_seq[ok]), dtype=np.float64)  # (e, k+1, nz)
+        b = B[ok]
+        pred = np.einsum("eij,ekj->eki", A[ok], z[:, :-1]) + np.einsum("eij,ekj->eki", b, uh[ok]) + o[ok, None]
+        residual = (z[:, 1:] - pred).mean(axis=1)
+        btb = np.einsum("eij,eik->ejk", b, b) + 1e-9 * np.eye(b.shape[-1])
+        dhat = np.linalg.solve(btb, np.einsum("eij,ei->ej", b, residual)[..., None])[..., 0]
+        d[ok] = np.einsum("eij,ej->ei", b, dhat)
+        return d
+
+    def _gate(self, xh, uh, A, B, o):
+        """The persistent-excitation gate: the systems to use and which instances reused their kept one (E,)."""
+        E = len(A)
+        if self.models is None or len(self.models[0]) != E:
+            self.models = (A.copy(), B.copy(), o.copy())
+            return A, B, o, np.zeros(E, dtype=bool)
+        if self.config.min_excitation > 0:
+            reuse = context_excitation(xh, uh) < self.config.min_excitation
+        else:
+            reuse = np.zeros(E, dtype=bool)
+        kA, kB, ko = self.models
+        reuse &= _finite(kA)
+        keep = ~reuse & _finite(A, B, o)
+        kA[keep], kB[keep], ko[keep] = A[keep], B[keep], o[keep]
+        A = np.where(reuse[:, None, None], kA, A)
+        B = np.where(reuse[:, None, None], kB, B)
+        o = np.where(reuse[:, None], ko, o)
+        return A, B, o, reuse
+
+    def _previous(self, i: int) -> np.ndarray | None:
+        p = self.plans[i] if self.plans is not None and i < len(self.plans) else None
+        return None if p is None or not np.all(np.isfinite(p)) else p
+
+
+__all__ = ["IdentifyingModel", "LatentMPC", "LatentMPCConfig", "StepInfo", "context_excitation"]
