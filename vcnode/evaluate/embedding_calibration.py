@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from vcnode.evaluate.control import draw_instances
 from vcnode.models.embedding_calibration import EmbeddingCalibration
+from vcnode.mpc.closed_loop import run_batch
+from vcnode.mpc.energy_lqr import EnergyLQRController
+from vcnode.mpc.excitation import EXCITATION_STEPS, make_excitation
 
 #: window ends (steps) that are identified in every episode
 WINDOW_ENDS = tuple(range(30, 166, 5))
@@ -28,11 +32,6 @@ def calibrate_embedding(predictor, system, instances: int = 300, seed: int = 910
     """The calibration of ``predictor`` (a :class:`vcnode.models.predictor.Predictor`) on the
     family ``system`` (the ``pendulum`` kind: observations ``(cos θ, sin θ, θ̇)``); see the
     module docstring. Deterministic for a given ``seed``."""
-    from vcnode.evaluate.control import draw_instances
-    from vcnode.mpc.closed_loop import run_batch
-    from vcnode.mpc.energy_lqr import EnergyLQRController
-    from vcnode.mpc.excitation import EXCITATION_STEPS, make_excitation
-
     if system.name not in ("pendulum", "mujoco-pendulum"):
         raise ValueError(f"calibration runs pendulum swing-ups; {system.name!r} is not a pendulum system")
     if instances < 1:

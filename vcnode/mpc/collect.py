@@ -50,9 +50,13 @@ from typing import Any
 import numpy as np
 
 from vcnode.data.generate import Dataset, DatasetError
-from vcnode.data.randomize import DISTRIBUTIONS
+from vcnode.data.excitation import perlin_noise
+from vcnode.data.randomize import DISTRIBUTIONS, sample_params
+from vcnode.mpc.closed_loop import excitation_actions, run_batch
 from vcnode.mpc.core import LatentMPC
+from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
 from vcnode.mpc.tasks import controller_settings
+from vcnode.systems import get_system
 
 STARTS = ("gym", "down", "mixed")
 POLICIES = ("mpc", "ilqr")
@@ -173,8 +177,6 @@ def sample_heavy_params(system: Any, n: int, rng: np.random.Generator, min_gravi
     """``(n, 3)`` parameters (g, m, l) from :func:`vcnode.data.randomize.sample_params`
     (spread by ``distribution``) conditioned on ``m·g·l/2 >= min_gravity_torque`` (N·m), by
     rejection in batches of n."""
-    from vcnode.data.randomize import sample_params
-
     kept: list[np.ndarray] = []
     have = 0
     for _ in range(1000):
@@ -199,11 +201,6 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     """Simulate one chunk; returns its arrays (state, obs, u, params)."""
     import torch
 
-    from vcnode.data.excitation import perlin_noise
-    from vcnode.data.randomize import sample_params
-    from vcnode.mpc.closed_loop import excitation_actions, run_batch
-    from vcnode.systems import get_system
-
     torch.set_num_threads(1)
     cfg: CollectConfig = task["cfg"]
     n = task["n"]
@@ -223,8 +220,6 @@ def _chunk_task(task: dict) -> dict[str, np.ndarray]:
     gain = rng.uniform(cfg.noise_low, cfg.noise_high, size=(n, 1))
     noise = (gain * perlin_noise(rng, n, control_steps))[:, :, None]  # (n, T, 1) N·m
     if cfg.policy == "ilqr":
-        from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
-
         base = ILQRController(params, ILQRConfig(horizon=cfg.horizon))
     else:
         config, mpc_task = cfg.controller_config()
@@ -241,8 +236,6 @@ def collect_dataset(cfg: CollectConfig, out: str | None = None, progress: bool =
     from tqdm import tqdm
 
     from vcnode.models.checkpoint import CheckpointError, load_checkpoint
-    from vcnode.mpc.reference_ilqr import ILQRConfig
-    from vcnode.systems import get_system
 
     cfg.validate()
     system = get_system(cfg.system)

@@ -30,6 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
+from vcnode.data.excitation import perlin_actions
 from vcnode.systems.pendulum import MAX_TORQUE
 
 #: the excitation kinds :func:`make_excitation` builds
@@ -51,8 +52,6 @@ class Excitation(Protocol):
 def excitation_actions(seed: int, n: int, steps: int = EXCITATION_STEPS) -> np.ndarray:
     """Perlin-noise torques (``vcnode.data.excitation.perlin_actions``) within ±2 N·m,
     shape (n, steps, 1), from ``np.random.default_rng(seed)``."""
-    from vcnode.data.excitation import perlin_actions
-
     return perlin_actions(np.random.default_rng(seed), n, steps, [-MAX_TORQUE], [MAX_TORQUE])
 
 
