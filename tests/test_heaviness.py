@@ -1,23 +1,20 @@
-"""The identified gravity torque (:mod:`vcnode.mpc.heaviness`): read off the shipped model's
-identified latent system, it orders pendulums by their true m·g·l/2."""
+"""The identified gravity torque (:mod:`vcnode.mpc.pendulum.heaviness`): read off the shipped
+model's identified latent system, it orders pendulums by their true m·g·l/2."""
 
 import numpy as np
-import torch
+import pytest
 
 from vcnode.evaluate.breakdown import gravity_torque
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import make_excitation
-from vcnode.mpc.heaviness import identified_gravity_torque
+from vcnode.mpc.pendulum.heaviness import identified_gravity_torque
 from vcnode.systems.pendulum import Pendulum
 
-from test_controllers import shipped_predictor
 
-torch.set_num_threads(1)
-
-
-def test_identified_gravity_torque_orders_pendulums_by_weight():
-    model, system = shipped_predictor(), Pendulum()
+@pytest.mark.closed_loop
+def test_identified_gravity_torque_orders_pendulums_by_weight(shipped_predictor):
+    model, system = shipped_predictor, Pendulum()
     # (g, m, l): four light (m g l / 2 <= 2.1 N m), four heavy (>= 7.8 N m), four between
     params = np.array([[7, .6, .7], [8, .7, .6], [10, .6, .6], [7, .7, .8],
                        [10, 1, 1], [9, 1.1, 1], [11, .9, 1.1], [10, 1.2, .8],
@@ -34,8 +31,8 @@ def test_identified_gravity_torque_orders_pendulums_by_weight():
     assert est[:4].max() < est[8:].min()
 
 
-def test_a_system_whose_torque_does_nothing_gives_nan():
-    model = shipped_predictor()
+def test_a_system_whose_torque_does_nothing_gives_nan(shipped_predictor):
+    model = shipped_predictor
     nz = model.encode(np.zeros((1, 3))).shape[-1]
     A, B, o = np.eye(nz)[None], np.zeros((1, nz, 1)), np.zeros((1, nz))
     assert np.isnan(identified_gravity_torque(model, A, B, o)).all()

@@ -13,24 +13,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-from test_closed_loop import DOWN, NOMINAL, _strict
-from test_controllers import SHIPPED_MODEL, shipped_predictor
 from vcnode.models.checkpoint import CheckpointError
 from vcnode.models.ensemble import EnsemblePredictor, load_ensemble, load_predictor
 from vcnode.models.predictor import Predictor
-
-torch.set_num_threads(1)
-
-MODELS = SHIPPED_MODEL.parent
-SHIPPED_ENSEMBLE = MODELS / "mujoco-pendulum-vcnodeti-ensemble"
-SPIRAL = MODELS / "spiral-vcnodeti"
+from vcnode.mpc.closed_loop import run_batch
+from vcnode.mpc.excitation import EnergyPumpExcitation
+from vcnode.mpc.pendulum.success import success_strict
+from vcnode.mpc.tasks import latent_mpc
+from vcnode.systems import get_system
 
 
 @pytest.fixture(scope="module")
-def shipped_ensemble():
-    return load_ensemble(SHIPPED_ENSEMBLE)
+def ensemble_dir(shipped_model_dir) -> Path:
+    """The shipped ensemble's folder, beside the shipped model."""
+    return shipped_model_dir.parent / "mujoco-pendulum-vcnodeti-ensemble"
+
+
+@pytest.fixture(scope="module")
+def shipped_ensemble(ensemble_dir):
+    return load_ensemble(ensemble_dir)
 
 
 def _window(seed=0, batch=3):
@@ -78,8 +80,8 @@ def test_decoding_averages_the_members_and_the_jacobian_is_its_derivative(shippe
         np.testing.assert_allclose(jac[..., i], fd, atol=2e-3, rtol=0.05)
 
 
-def test_an_ensemble_of_one_member_is_the_member():
-    single = shipped_predictor()
+def test_an_ensemble_of_one_member_is_the_member(shipped_predictor):
+    single = shipped_predictor
     ens = EnsemblePredictor([single])
     x, u = _window(2)
     a, b = ens.identify(x, u), single.identify(x, u)
@@ -95,15 +97,16 @@ def _write(folder: Path, spec) -> Path:
     return folder
 
 
-def test_bad_manifests_give_one_readable_error(tmp_path):
-    good = {"format": "vcnode-ensemble", "format_version": 1, "members": [str(SHIPPED_MODEL)]}
+def test_bad_manifests_give_one_readable_error(tmp_path, shipped_model_dir):
+    spiral = shipped_model_dir.parent / "spiral-vcnodeti"  # a model of another system
+    good = {"format": "vcnode-ensemble", "format_version": 1, "members": [str(shipped_model_dir)]}
     cases = [
         ("{not json", "not readable JSON"),
         ({**good, "format": "something-else"}, "not a vcnode ensemble"),
         ({**good, "format_version": 7}, "format_version 7"),
         ({**good, "members": []}, "non-empty list"),
         ({**good, "members": [str(tmp_path / "nowhere")]}, "not found"),
-        ({**good, "members": [str(SHIPPED_MODEL), str(SPIRAL)]}, "one system"),
+        ({**good, "members": [str(shipped_model_dir), str(spiral)]}, "one system"),
     ]
     for i, (spec, needle) in enumerate(cases):
         folder = _write(tmp_path / f"e{i}", spec)
@@ -111,30 +114,29 @@ def test_bad_manifests_give_one_readable_error(tmp_path):
             load_ensemble(folder)
     # a member path is relative to the ensemble's folder
     copy = tmp_path / "models" / "member"
-    shutil.copytree(SHIPPED_MODEL, copy)
+    shutil.copytree(shipped_model_dir, copy)
     ens = load_predictor(_write(tmp_path / "models" / "ens", {**good, "members": ["../member"]}))
     assert isinstance(ens, EnsemblePredictor) and ens.latent_dim == Predictor.load(copy).latent_dim
-    assert isinstance(load_predictor(SHIPPED_MODEL), Predictor)
+    assert isinstance(load_predictor(shipped_model_dir), Predictor)
 
 
+@pytest.mark.closed_loop
 def test_the_shipped_ensemble_swings_a_nominal_pendulum_up_from_hanging_down(shipped_ensemble):
-    from vcnode.mpc.closed_loop import run_batch
-    from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController
-    from vcnode.mpc.excitation import EnergyPumpExcitation
-    from vcnode.systems import get_system
-
-    # an ensemble has no single embedding to shift (vcnode.mpc.embedding_shift)
-    ctrl = LatentMPCController(shipped_ensemble, LatentMPCConfig(embedding_shift=0.0))
-    ep = run_batch(get_system("mujoco-pendulum"), NOMINAL, DOWN, ctrl, steps=200,
+    # an ensemble has no single embedding to shift (vcnode.mpc.pendulum.embedding_shift)
+    ctrl = latent_mpc(shipped_ensemble, settings=dict(embedding_shift=0.0))
+    nominal, down = np.array([[10.0, 1.0, 1.0]]), np.array([[np.pi, 0.0]])  # (g, m, l); (θ, θ̇) hanging at rest
+    ep = run_batch(get_system("mujoco-pendulum"), nominal, down, ctrl, steps=200,
                    excitation=EnergyPumpExcitation())
-    assert _strict(ep), f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
+    final = f"final |θ| {np.abs(ep.theta[0, -50:]).max():.3f}, return {ep.returns[0]:.1f}"
+    assert success_strict(ep.theta, ep.state[..., 1])[0], final
     assert not ep.used_safe_action[0, 30:].any()
 
 
-def test_evaluate_control_takes_an_ensemble_folder():
-    repo = SHIPPED_MODEL.parents[2]
+@pytest.mark.cli
+def test_evaluate_control_takes_an_ensemble_folder(ensemble_dir):
+    repo = ensemble_dir.parents[2]
     env = dict(os.environ, MUJOCO_GL="egl")
-    cli = [sys.executable, "-m", "app.cli", "evaluate", "control", "--model", str(SHIPPED_ENSEMBLE),
+    cli = [sys.executable, "-m", "app.cli", "evaluate", "control", "--model", str(ensemble_dir),
            "--instances", "2", "--controllers", "vcnode", "--starts", "gym", "--workers", "1", "--json",
            "--no-progress"]
     refused = subprocess.run(cli, capture_output=True, text=True, env=env, cwd=repo, timeout=300)
@@ -144,6 +146,6 @@ def test_evaluate_control_takes_an_ensemble_folder():
                           timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
-    assert out["model"] == str(SHIPPED_ENSEMBLE)
+    assert out["model"] == str(ensemble_dir)
     m = out["results"]["gym"]["vcnode"]
     assert m["n"] == 2 and 0.0 <= m["success_cadm"] <= 1.0 and m["safe_action_rate"] < 0.05

@@ -6,21 +6,26 @@ nominal pendulum up after it, on the MuJoCo pendulum and on Pendulum-v1."""
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
-from test_closed_loop import DOWN, NOMINAL, _strict
-from test_controllers import shipped_predictor
 from vcnode.data.randomize import sample_params
-from vcnode.evaluate.control import success_cadm
 from vcnode.mpc.closed_loop import run_batch, run_env_episode
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import (
     EXCITATION_STEPS, EnergyPumpExcitation, OpenLoopExcitation, as_excitation, excitation_actions, make_excitation,
 )
+from vcnode.mpc.pendulum.success import success_cadm, success_strict
+from vcnode.mpc.tasks import latent_mpc
 from vcnode.systems import get_system
 from vcnode.systems.pendulum import Pendulum
 
-torch.set_num_threads(1)
+#: the nominal pendulum (g, m, l) and the start hanging down at rest (θ, θ̇)
+NOMINAL = np.array([[10.0, 1.0, 1.0]])
+DOWN = np.array([[np.pi, 0.0]])
+
+
+def _strict(ep) -> bool:
+    """The first episode of ``ep`` is held upright and still at its end (the strict rule)."""
+    return bool(success_strict(ep.theta, ep.state[..., 1])[0])
 
 
 class _Coast:
@@ -51,6 +56,7 @@ def test_pump_torque_is_saturated_along_the_velocity_below_and_zero_above():
     assert pump.steps == EXCITATION_STEPS
 
 
+@pytest.mark.closed_loop
 def test_pumping_raises_the_energy_of_real_pendulums_and_beats_perlin():
     system = Pendulum()
     n = 64
@@ -85,6 +91,7 @@ def test_open_loop_torques_pass_through_unchanged():
         OpenLoopExcitation(np.zeros((30, 1)))
 
 
+@pytest.mark.closed_loop
 def test_pumped_episode_is_the_same_through_gymnasium_and_the_batched_runner():
     params = np.array([[9.0, 1.3, 0.8]])
     env = gym.make("Pendulum-v1")
@@ -99,12 +106,12 @@ def test_pumped_episode_is_the_same_through_gymnasium_and_the_batched_runner():
 
 
 @pytest.fixture(scope="module")
-def learned():
-    from vcnode.mpc.controllers import LatentMPCController
+def learned(shipped_predictor):
+    """The default learned controller of the shipped model."""
+    return latent_mpc(shipped_predictor)
 
-    return LatentMPCController(shipped_predictor())
 
-
+@pytest.mark.closed_loop
 def test_learned_mpc_swings_up_after_pumping_on_mujoco_pendulum(learned):
     ep = run_batch(get_system("mujoco-pendulum"), NOMINAL, DOWN, learned, steps=200,
                    excitation=EnergyPumpExcitation())
@@ -112,11 +119,12 @@ def test_learned_mpc_swings_up_after_pumping_on_mujoco_pendulum(learned):
     assert not ep.used_safe_action[0, EXCITATION_STEPS:].any()
 
 
+@pytest.mark.closed_loop
 def test_learned_mpc_swings_up_after_pumping_on_gymnasium_pendulum_v1(learned):
     """Through Gymnasium's Pendulum-v1: the nominal pendulum and 7 within ±10 % of it, each
     pumped and then swung up; all by CaDM's rule, the nominal one and at least 6 more held by
     the strict one (the others a rate: see
-    ``test_closed_loop.test_learned_mpc_swings_up_and_holds_on_gymnasium_pendulum_v1``)."""
+    ``test_closed_loop_regressions.test_learned_mpc_swings_up_and_holds_on_gymnasium_pendulum_v1``)."""
     params = np.vstack([NOMINAL, NOMINAL * np.random.default_rng(0).uniform(0.9, 1.1, (7, 3))])
     env = gym.make("Pendulum-v1")
     eps = [run_env_episode(env, p, DOWN[0], learned, steps=200, excitation=EnergyPumpExcitation()) for p in params]

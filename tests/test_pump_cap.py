@@ -1,20 +1,15 @@
-"""The energy cap on the applied torque (``LatentMPCConfig.pump_cap``, :mod:`vcnode.mpc.pump_cap`):
-the energy it reads, the torques it stops, and the controller applying it."""
+"""The pendulum task's energy cap on the applied torque (``PendulumSwingUp.pump_cap``,
+:mod:`vcnode.mpc.pendulum.energy`): the energy it reads, the torques it stops (away from
+upright: cos θ at most ``upright_cos``), and the controller applying it, to its first control only."""
 
 import numpy as np
 import pytest
-import torch
 
 from vcnode.mpc.closed_loop import run_batch
-from vcnode.mpc.controllers import LatentMPCConfig, LatentMPCController, mpc_config
 from vcnode.mpc.excitation import make_excitation
-from vcnode.mpc.pump_cap import cap_pumping, energy_excess
+from vcnode.mpc.pendulum.energy import cap_pumping, energy_excess
+from vcnode.mpc.tasks import controller_settings, latent_mpc
 from vcnode.systems.pendulum import Pendulum
-
-from test_controllers import shipped_predictor
-from test_multi_start import windows  # noqa: F401 - the shared fixture: 8 pumped pendulums' windows
-
-torch.set_num_threads(1)
 
 
 def obs_of(theta, theta_dot):
@@ -44,39 +39,40 @@ def test_only_torques_that_add_energy_above_the_cap_away_from_upright_are_stoppe
     np.testing.assert_array_equal(u[:, 0], [2.0, -2.0, 2.0, 2.0, 2.0, -1.5])  # the input is not changed
 
 
-def test_the_controller_caps_its_first_control_only(windows):
-    model, A, B, o, z0, xh, uh, obs = windows
+def test_the_controller_caps_its_first_control_only(pendulum_windows):
+    model, A, B, o, z0, xh, uh, obs = pendulum_windows
     fixed = dict(sqp_starts="shifted", terminal_energy_weight=0.0)
-    _, free = LatentMPCController(model, LatentMPCConfig(pump_cap=float("inf"), **fixed)).act_batch(xh, uh, obs)
+    _, free = latent_mpc(model, settings=dict(pump_cap=float("inf"), **fixed)).act_batch(xh, uh, obs)
     # a cap below any energy stops every torque that adds energy away from upright
-    ctrl = LatentMPCController(model, LatentMPCConfig(pump_cap=-3.0, **fixed))
+    ctrl = latent_mpc(model, settings=dict(pump_cap=-3.0, **fixed))
     u, capped = ctrl.act_batch(xh, uh, obs)
-    pumping = (free.plan[:, 0, 0] * obs[:, 2] > 0) & (obs[:, 0] <= 0.98)
+    pumping = (free.plan[:, 0, 0] * obs[:, 2] > 0) & (obs[:, 0] <= ctrl.task.upright_cos)
     assert pumping.any() and not pumping.all()
     np.testing.assert_array_equal(u[pumping, 0], 0.0)
     np.testing.assert_allclose(u[~pumping], free.plan[~pumping, 0], atol=1e-9)
     np.testing.assert_allclose(capped.plan[:, 1:], free.plan[:, 1:], atol=1e-9)
-    assert np.isfinite(ctrl.accel).all()
+    assert np.isfinite(ctrl.shaping.accel).all()
 
 
-def test_in_closed_loop_no_torque_adds_energy_above_the_cap():
-    model, system = shipped_predictor(), Pendulum()
+@pytest.mark.closed_loop
+def test_in_closed_loop_no_torque_adds_energy_above_the_cap(shipped_predictor):
+    model, system = shipped_predictor, Pendulum()
     params = np.array([[10.0, 1.3, 1.05], [9.0, 1.5, 1.0], [12.0, 1.1, 1.0]])
     E, cap = len(params), 0.1
-    ctrl = LatentMPCController(model, LatentMPCConfig(pump_cap=cap))
+    ctrl = latent_mpc(model, settings=dict(pump_cap=cap))
     ep = run_batch(system, params, np.tile([np.pi, 0.0], (E, 1)), ctrl, steps=110,
                    excitation=make_excitation("pump", E, 0, 30), history=30)
     x, u = ep.obs[:, 30:110], ep.u[:, 30:110, 0]
-    h = energy_excess(x.reshape(-1, 3), np.repeat(ctrl.accel, 80)).reshape(E, 80)
-    over = (h > cap) & (x[..., 0] <= 0.98)
+    h = energy_excess(x.reshape(-1, 3), np.repeat(ctrl.shaping.accel, 80)).reshape(E, 80)
+    over = (h > cap) & (x[..., 0] <= ctrl.task.upright_cos)
     assert over.any()  # the case arose
     assert np.all(u[over] * x[..., 2][over] <= 0)
 
 
-def test_the_cap_is_on_by_default_and_a_checked_setting():
-    assert (LatentMPCConfig().pump_cap, LatentMPCConfig().pump_cap_max_cos) == (0.1, 0.98)
-    assert mpc_config({"pump_cap": float("inf")}).pump_cap == float("inf")
+def test_the_cap_and_the_away_region_are_checked_settings():
+    assert controller_settings({"pump_cap": float("inf")})[1].pump_cap == float("inf")  # inf: off
     with pytest.raises(ValueError, match="pump_cap"):
-        mpc_config({"pump_cap": float("nan")})
-    with pytest.raises(ValueError, match="pump_cap_max_cos"):
-        mpc_config({"pump_cap_max_cos": 1.5})
+        controller_settings({"pump_cap": float("nan")})
+    for bad in (1.5, -1.01, float("nan")):
+        with pytest.raises(ValueError, match="upright_cos"):
+            controller_settings({"upright_cos": bad})
