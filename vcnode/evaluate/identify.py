@@ -16,6 +16,15 @@ Measure (the paper's): RMSE in **min-max normalised units of the evaluated model
 θ̇), all 30 predicted steps and all windows: ``sqrt(mean((x̂_n − x_n)²))`` with
 ``x_n = (x − min) / (max − min)``. ``hold`` is the trivial prediction ``x̂_t = x[30]``.
 
+Measure two (``rmse_one_step``): the same RMSE when each of the 30 steps is predicted one step
+ahead from the *true* previous state ``x[30+k]`` under ``u[30+k]`` (teacher forced), the system
+identified once from the context. Open loop the errors compound over 30 steps; one step they do
+not, so the two can differ by an order of magnitude.
+
+Rows that need no training (pendulum families, :mod:`vcnode.evaluate.physics`): the known
+equations with the nominal parameters (no identification), and with ``3g/(2l)`` and
+``3/(m l²)`` fitted by least squares to the context's 30 transitions; both measures.
+
 Latency: one identify call plus one 30-step predict call (normalised torch tensors,
 ``torch.no_grad``, float32, ``torch.get_num_threads()`` threads), at batch 1 and batch 256,
 for each solver; the fastest of repeated calls after a warm-up (the least disturbed by other
@@ -26,10 +35,15 @@ JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints i
 - ``model`` (str, path), ``kind`` (str), ``system`` (str), ``episodes`` (int), ``seed`` (int),
   ``context`` (30), ``horizon`` (30), ``features`` (list of observation names),
   ``measure`` (str, the sentence above), ``data`` (list of the generation configs used)
-- ``rmse``: ``{name: float}`` for every model evaluated (the main one first) and ``"hold"``
+- ``rmse``: ``{name: float}`` for every model evaluated (the main one first), the physics rows
+  and ``"hold"``; ``rmse_one_step``: the same for measure two (``hold`` is x[30+k] itself there)
 - ``models``: ``{name: {"path", "kind", "rmse", "rmse_per_feature": {feature: float},
-  "rmse_per_step": [30 floats], "latency_ms": {solver: {"batch_1": ms, "batch_256": ms}}}}``;
+  "rmse_per_step": [30 floats], "one_step": {"rmse", "rmse_per_feature", "rmse_per_step"},
+  "latency_ms": {solver: {"batch_1": ms, "batch_256": ms}}}}``;
   a latency is ``null`` where a model does not support a solver (how each is timed: :func:`measure_latency`)
+- ``physics``: ``{"nominal equations" | "least-squares fit": {"rmse", "rmse_per_feature",
+  "rmse_per_step", "one_step": {...}}}`` (empty for systems without them)
+- ``measure``, ``measure_one_step`` (str): the two sentences above
 - ``hold_rmse`` (float), ``threads`` (int), ``torch`` (str), ``wall_time_s`` (float)
 - ``rrd`` (str or null): the Rerun recording written (``rrd=``): the RMSE tables and, for the
   first ``rrd_windows`` windows, truth and every model's prediction per feature (paths in
@@ -50,6 +64,8 @@ import torch
 
 from vcnode.data.generate import DatasetError, GenerateConfig, generate_dataset
 from vcnode.data.windows import CONTEXT, HORIZON, WINDOW
+from vcnode.evaluate.physics import FAMILIES as PHYSICS_FAMILIES
+from vcnode.evaluate.physics import physics_predictions
 from vcnode.models.checkpoint import CheckpointError, Loaded, load_checkpoint, normalizers_from_dict
 
 SOLVERS = ("exact", "euler", "rk4", "dopri5")
@@ -67,6 +83,8 @@ _FAMILY = {"mujoco-pendulum": "pendulum"}
 MEASURE = ("RMSE of the 30 predicted observations x[31:61] from x[30] and u[30:60] after identifying on "
            "x[0:30], u[0:30]; min-max normalised units of the evaluated model's training statistics; over all "
            "observation features, 30 steps and all windows; posterior mean, exact (ZOH) solver")
+MEASURE_ONE_STEP = ("the same, but each of the 30 steps predicted one step from the true previous state "
+                    "x[30+k] under u[30+k] (teacher forced)")
 
 
 class BenchmarkError(ValueError):
@@ -197,6 +215,23 @@ class _Runner:
             out.append(self.x_norm.inverse(pred.double().numpy()))
         return np.concatenate(out)
 
+    @torch.no_grad()
+    def predict_one_step_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 64) -> np.ndarray:
+        """Raw one-step predictions of ``x[:, 31:61]``, (W, 30, dx): each from the true previous
+        state ``x[:, 30 + k]`` under ``u[:, 30 + k]``, with the system identified from the context."""
+        out = []
+        for lo in range(0, len(x), chunk):
+            xt, ut, kw = self.tensors(x[lo:lo + chunk], u[lo:lo + chunk], p[lo:lo + chunk])
+            b = len(xt)
+            rep = lambda t: t.repeat_interleave(HORIZON, dim=0)  # noqa: E731 - (b, ...) -> (b·30, ...)
+            kw = {k: rep(v) for k, v in kw.items()}
+            x0 = xt[:, CONTEXT:CONTEXT + HORIZON].reshape(b * HORIZON, -1)
+            u1 = ut[:, CONTEXT:CONTEXT + HORIZON].reshape(b * HORIZON, 1, -1)
+            pred = self.model.predict(rep(xt[:, :CONTEXT]), rep(ut[:, :CONTEXT]), x0, u1, samples=0,
+                                      solver="exact", **kw)[0]  # (b·30, 1, dx)
+            out.append(self.x_norm.inverse(pred.double().numpy()).reshape(b, HORIZON, -1))
+        return np.concatenate(out)
+
 
 def rmse_report(pred_n: np.ndarray, target_n: np.ndarray, features: list[str]) -> dict[str, Any]:
     """RMSE overall, per feature and per step of normalised ``pred_n``/``target_n`` (W, H, dx)."""
@@ -285,6 +320,12 @@ def run_identify_benchmark(
     ref = _Runner(main)
     target_n = ref.x_norm.transform(x[:, CONTEXT + 1:])
     hold_n = np.repeat(ref.x_norm.transform(x[:, CONTEXT:CONTEXT + 1]), HORIZON, axis=1)
+    hold_one_n = ref.x_norm.transform(x[:, CONTEXT:CONTEXT + HORIZON])
+
+    def both(open_raw: np.ndarray, one_raw: np.ndarray) -> dict[str, Any]:
+        report = rmse_report(ref.x_norm.transform(open_raw), target_n, features)
+        report["one_step"] = rmse_report(ref.x_norm.transform(one_raw), target_n, features)
+        return report
 
     models: dict[str, Any] = {}
     keep = min(len(x), rrd_windows) if rrd is not None else 0
@@ -294,16 +335,26 @@ def run_identify_benchmark(
         name = folder.name if folder.name not in ("best", "last") else f"{folder.parent.name}/{folder.name}"
         pred_raw = runner.predict_raw(x, u, p)
         recorded[name] = pred_raw[:keep]
-        pred_n = ref.x_norm.transform(pred_raw)
-        entry: dict[str, Any] = dict(path=str(folder), kind=loaded.kind, **rmse_report(pred_n, target_n, features))
+        if getattr(runner.model, "predicts_from_x0", True):
+            entry: dict[str, Any] = dict(path=str(folder), kind=loaded.kind,
+                                         **both(pred_raw, runner.predict_one_step_raw(x, u, p)))
+        else:  # the model cannot start from a true state: no one-step measure
+            entry = dict(path=str(folder), kind=loaded.kind,
+                         **rmse_report(ref.x_norm.transform(pred_raw), target_n, features), one_step=None)
         entry["latency_ms"] = measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats) if latency else {}
         models[name] = entry
-    rmse = {name: m["rmse"] for name, m in models.items()}
+    physics = ({name: both(*pred) for name, pred in physics_predictions(x, u).items()}
+               if main.system in PHYSICS_FAMILIES else {})
+    rows = {**models, **physics}
+    rmse = {name: m["rmse"] for name, m in rows.items()}
+    rmse_one = {name: None if m["one_step"] is None else m["one_step"]["rmse"] for name, m in rows.items()}
     hold = float(np.sqrt(((hold_n - target_n) ** 2).mean()))
     rmse["hold"] = hold
+    rmse_one["hold"] = float(np.sqrt(((hold_one_n - target_n) ** 2).mean()))
     result = dict(model=str(main_dir), kind=main.kind, system=main.system, episodes=int(len(x)), seed=int(seed),
-                  context=CONTEXT, horizon=HORIZON, features=features, measure=MEASURE, data=used, rmse=rmse,
-                  models=models, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
+                  context=CONTEXT, horizon=HORIZON, features=features, measure=MEASURE,
+                  measure_one_step=MEASURE_ONE_STEP, data=used, rmse=rmse, rmse_one_step=rmse_one,
+                  models=models, physics=physics, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
                   wall_time_s=round(time.perf_counter() - t_start, 2), rrd=None if rrd is None else str(rrd))
     if rrd is not None:
         from vcnode.recording.log_eval import record_identify_eval
@@ -317,24 +368,35 @@ def run_identify_benchmark(
     return result
 
 
+def _num(v: float | None) -> str:
+    """A 9-wide RMSE cell: 5 decimals, or 2 significant digits below 1e-4, or '-'."""
+    if v is None:
+        return f"{'-':>9}"
+    return f"{v:>9.5f}" if v >= 1e-4 or v == 0 else f"{v:>9.1e}"
+
+
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of :func:`run_identify_benchmark`'s result."""
     solvers = [s for s in SOLVERS if any(s in m["latency_ms"] for m in result["models"].values())]
-    head = f"{'model':<34} {'kind':<10} {'RMSE':>9}"
+    head = f"{'model':<34} {'kind':<10} {'RMSE 30':>9} {'1-step':>9}"
     for s in solvers:
         head += f" {s + ' b1':>11} {s + ' b256':>12}"
     lines = [f"identification on {result['episodes']} held-out {result['system']} instances (seed {result['seed']}); "
-             f"RMSE in min-max units over {', '.join(result['features'])}; latency ms, {result['threads']} thread(s)",
+             f"RMSE in min-max units over {', '.join(result['features'])}, 30 steps open loop and one step "
+             f"from the true state; latency ms, {result['threads']} thread(s)",
              head]
     for name, m in result["models"].items():
-        row = f"{name:<34} {m['kind']:<10} {m['rmse']:>9.5f}"
+        row = f"{name:<34} {m['kind']:<10} {_num(m['rmse'])} {_num(m['one_step'] and m['one_step']['rmse'])}"
         for s in solvers:
             lat = m["latency_ms"].get(s, {})
             for b, w in (("batch_1", 11), ("batch_256", 12)):
                 v = lat.get(b)
                 row += f" {'-' if v is None else f'{v:.2f}':>{w}}"
         lines.append(row)
-    lines.append(f"{'hold (x[30] repeated)':<34} {'-':<10} {result['hold_rmse']:>9.5f}")
+    for name, m in result.get("physics", {}).items():
+        lines.append(f"{name:<34} {'physics':<10} {_num(m['rmse'])} {_num(m['one_step']['rmse'])}")
+    lines.append(f"{'hold (x[30] / x[30+k] repeated)':<34} {'-':<10} {_num(result['hold_rmse'])} "
+                 f"{_num(result['rmse_one_step']['hold'])}")
     return "\n".join(lines)
 
 

@@ -73,6 +73,8 @@ class Model(nn.Module, ABC):
     """Abstract base of all models; see the module docstring for the contract."""
 
     kind: ClassVar[str]
+    #: whether ``predict`` starts from its ``x0`` (a one-step prediction from a true state needs it)
+    predicts_from_x0: ClassVar[bool] = True
     config: Any
 
     @abstractmethod

@@ -76,6 +76,7 @@ class CNODEVAE(Model):
     """
 
     kind: ClassVar[str] = "cnode_vae"
+    predicts_from_x0: ClassVar[bool] = False  # z_0 comes from the whole context, x0 is not used
 
     def __init__(self, config: CNODEVAEConfig) -> None:
         super().__init__()

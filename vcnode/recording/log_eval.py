@@ -206,21 +206,30 @@ def log_identify_window(rec: rr.RecordingStream, window: int, features: Sequence
 
 def log_identify_rmse(rec: rr.RecordingStream, result: Mapping[str, Any]) -> None:
     """The RMSE table (static): ``/eval/identify/rmse`` model -> RMSE (and ``hold``), and per
-    model its kind, path, overall RMSE, RMSE per feature and per predicted step."""
+    model its kind, path, overall RMSE, RMSE per feature and per predicted step, and the same
+    one step ahead (``one_step_*``, where the model has it)."""
     rec.log(L.EVAL_IDENTIFY_RMSE, rr.AnyValues(**{name: float(v) for name, v in result["rmse"].items()}), static=True)
     for name, m in result["models"].items():
         values: dict[str, Any] = {"kind": str(m["kind"]), "path": str(m["path"]), "rmse": float(m["rmse"]),
                                   "rmse_per_step": np.asarray(m["rmse_per_step"], dtype=np.float64)}
         values.update({f"rmse_{f}": float(v) for f, v in m["rmse_per_feature"].items()})
+        one = m.get("one_step")
+        if one:
+            values.update({"one_step_rmse": float(one["rmse"]),
+                           "one_step_rmse_per_step": np.asarray(one["rmse_per_step"], dtype=np.float64)})
         rec.log(L.eval_identify_model(name), rr.AnyValues(**values), static=True)
 
 
 def identify_table(result: Mapping[str, Any]) -> str:
     """Markdown table of the RMSE per model (and the hold prediction)."""
-    lines = ["| model | kind | RMSE |", "| --- | --- | ---: |"]
-    for name, m in result["models"].items():
-        lines.append(f"| {name} | {m['kind']} | {m['rmse']:.5f} |")
-    lines.append(f"| hold | - | {result['hold_rmse']:.5f} |")
+    def cell(v):
+        return "-" if v is None else f"{v:.5f}"
+
+    lines = ["| model | kind | RMSE, 30 steps | RMSE, one step |", "| --- | --- | ---: | ---: |"]
+    for name, m in {**result["models"], **result.get("physics", {})}.items():
+        one = m.get("one_step")
+        lines.append(f"| {name} | {m.get('kind', 'physics')} | {cell(m['rmse'])} | {cell(one and one['rmse'])} |")
+    lines.append(f"| hold | - | {cell(result['hold_rmse'])} | {cell(result.get('rmse_one_step', {}).get('hold'))} |")
     return "\n".join(lines)
 
 
@@ -234,7 +243,7 @@ def record_identify_eval(path: str | Path, result: Mapping[str, Any], windows_x,
     rec = open_eval_recording(path, f"evaluate identify {Path(str(result.get('model', ''))).name}",
                               blueprint=build_eval_identify_blueprint(len(windows_x), result["features"]))
     try:
-        config = {k: v for k, v in result.items() if k not in ("models", "rmse", "data")}
+        config = {k: v for k, v in result.items() if k not in ("models", "rmse", "rmse_one_step", "physics", "data")}
         config["data"] = result.get("data")
         log_eval_info(rec, L.EVAL_IDENTIFY_INFO, L.EVAL_IDENTIFY_CONFIG, "vcnode-app evaluate identify", config,
                       identify_table(result))
