@@ -8,8 +8,8 @@ per start set and controller, for each bin of the peak gravity torque m·g·l/2 
 cell's episodes (``vcnode/evaluate/failure_modes.py``). The references in the same files are
 the baseline. Then, per start set, how the first controller's failures (CaDM's rule) overlap
 with the others': how many the others all hold, how many all fail.
-Run: ``python benchmarks/bench_by_rate.py docs/results/outcomes-10000-seed0-move-suppression.npz
-docs/results/outcomes-10000-seed0-references.npz``.
+Run: ``python benchmarks/bench_by_rate.py LEARNED.npz REFERENCES.npz`` (the references' file of
+seed 0 at N = 10,000 is ``docs/results/outcomes-10000-seed0-references.npz``).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Test-time refinement of the dynamics embedding d: does fitting d to the context window
-lower the 30-step prediction error? (It does not; the README's identification section.)
+lower the 30-step prediction error? (It does not: ``docs/experiments/2026-12-16-where-it-fails.md``.)
 
 Inputs: the identification benchmark's held-out windows (``heldout_windows``, seed 12345) of
 the checkpoint. Baseline, in the same run on the same windows: the posterior mean of d, as

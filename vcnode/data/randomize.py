@@ -10,8 +10,8 @@ nominal``. It puts more instances at the ends of the range. Measured on 200,000 
 (normal against uniform): 7.2 % against 16.7 % of g below 0.6 · nominal; g/l below 5 rad²/s²
 (slow pendulums) 4.6 % against 11.1 %, above 20 (fast ones) 4.5 % against 11.0 %. Training
 data drawn this way covers the slow and fast pendulums that the evaluation's truncated normal
-also draws, where a model trained on the normal alone controls worst. (Fine-tuning the shipped
-pendulum model on such data did not make it control them better; see the README.)
+also draws, where a model trained on the normal alone controls worst. (What fine-tuning on
+such data did: ``docs/experiments/2026-12-16-expert-and-uniform-fine-tunes.md``.)
 
 Systems whose parameters are not "nominal ± spread" bring their own sampler: any
 system with a ``sample_params(rng, n)`` method (the spiral, whose parameters are a random

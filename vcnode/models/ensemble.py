@@ -9,8 +9,8 @@ window; stacking their latents keeps the model linear, so MPC stays one convex Q
     ∂decode/∂z = [J_1/K, …, J_K/K]
 
 Each member keeps its own normalisation (raw units in and out, as :class:`Predictor`).
-Members whose errors are partly independent predict better on average (the README's control
-section gives the measured effect on the swing-up).
+Members whose errors are partly independent predict better on average (the measured effect on
+the swing-up: ``docs/experiments/2026-12-14-ensemble.md``).
 
 On disk an ensemble is a folder with ``ensemble.json``::
 

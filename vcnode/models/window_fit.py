@@ -10,7 +10,7 @@ window); ``c/dt`` is the mean rate of change, and ``log(var r + λ)`` says how w
 is determined (a window that barely moves gives a Θ the encoder should not trust). Nothing here
 is learned and nothing is specific to a system; VCNODETI's ``context_lsq`` option feeds these
 numbers to the dynamics encoder beside its LSTM, because an LSTM trained on this machine's
-budget recovers such rates poorly (see the README's identification section).
+budget recovers such rates poorly (``docs/experiments/2026-12-16-window-fit-and-parameter-term.md``).
 """
 
 from __future__ import annotations

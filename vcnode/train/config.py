@@ -74,7 +74,7 @@ class TrainConfig:
     """Seed of every draw: torch and numpy global seeds, the split, batches, loss noise."""
     threads: int = 1
     """torch intra-op threads (capped at 2). 1 by default: on the shared, loaded 2-core machine two
-    OpenMP threads made a step 5-10x slower than one (measured 13:30, load average 8)."""
+    OpenMP threads made a step 5-10x slower than one."""
     model_overrides: dict[str, Any] = field(default_factory=dict)
     """Fields of the model's config dataclass to set (e.g. ``latent_dim``); obs_dim, action_dim
     and dt always come from the data."""
@@ -132,27 +132,19 @@ class TrainConfig:
 
 #: KL weight for the VCNODE models. The loss is a per-element MSE (~1e-3 once trained) plus
 #: beta·KL (nats); with the model default 1e-3 encoding g, m, l (~10 nats) costs more than the whole
-#: reconstruction error, and the posterior collapsed to the prior (KL 0.000 after 1,200 steps on the
-#: pendulum, run of 13:31). 1e-5 is a Gaussian likelihood with σ ≈ 0.02 normalised units over 90
-#: predicted values per window.
+#: reconstruction error, and the posterior collapses to the prior. 1e-5 is a Gaussian likelihood
+#: with σ ≈ 0.02 normalised units over 90 predicted values per window.
 KL_BETA = 1e-5
 
 #: per-system overrides of the TrainConfig defaults
 _SYSTEM_DEFAULTS: dict[str, dict[str, Any]] = {
-    # 2-D linear spirals: a 2-D latent keeps the identified pair comparable with eig(W).
-    # Teacher forcing 0.5 let the posterior collapse on the spiral (one fixed A for every W, KL
-    # 0.01, run of 14:23): short forced rollouts never need W. Less forcing and a KL ramp.
-    # The min-max range is set by a few very eccentric spirals (|x1| up to 12), so a window moves
-    # only ~0.002 normalised units per step: input noise 0.003 hid the motion (now 0.0003), and the
-    # raw latents barely moved the LSTM, whose posterior gave one A for every W (context_standardize
-    # also feeds it the window centred and scaled to unit RMS). With a free offset head the random
-    # initial heads put each window's equilibrium elsewhere and training settled on a fast decay
-    # (|λ_d| ≈ 0.7) in place of the rotation; every spiral's equilibrium is x = 0, so
-    # latent_offset=False (o ≡ 0, the encoder maps x = 0 to z = 0). Δ head at the paper's 0.01 (0.3
-    # made the first rollouts explode). An affine encoder/decoder (hidden_layers=0) never fitted the
-    # autoencoder in 6,000 steps (the data fill ~6 % of [0, 1]²) and kept one A for all; the paper's
-    # 4 × 128 MLPs fit it in ~500 steps, the posterior opens up after ~1,300 (run of 16:35, shipped:
-    # frequency of log(λ_d)/dt vs eig(W) correlation 0.94, median relative error 13 %).
+    # 2-D linear spirals: a 2-D latent keeps the identified pair comparable with eig(W). Short
+    # teacher-forced rollouts never need W, so less forcing and a KL ramp keep the posterior open.
+    # A few eccentric spirals set the min-max range, so a window moves only ~0.002 normalised units
+    # per step: input noise below that, and context_standardize (the LSTM also sees the window
+    # centred and scaled). Every spiral's equilibrium is x = 0: latent_offset=False (o ≡ 0). Δ head
+    # at the paper's 0.01, and the paper's 4 × 128 MLPs (an affine encoder never fitted the
+    # autoencoder). What each of these fixed: docs/experiments/2026-12-13-spiral.md.
     "spiral": dict(epochs=40, steps_per_epoch=200, batch_size=128, noise_std=0.0003, tf_start=0.2, tf_decay=0.3,
                    kl_warmup=0.3,
                    model_overrides=dict(latent_dim=2, embed_dim=8, beta=KL_BETA, phi_dynamics=False,
