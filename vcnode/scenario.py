@@ -27,19 +27,17 @@ MPC (:func:`run_mpc`): see its docstring.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-import torch
 
 from vcnode.data.excitation import perlin_actions
 from vcnode.data.randomize import TRUNCATE
-from vcnode.models.base import sample_embedding
-from vcnode.models.latent import eigenvalues as latent_eigenvalues
-from vcnode.models.latent import zoh_discretise
 from vcnode.models.predictor import Predictor
-from vcnode.systems.pendulum import MAX_TORQUE, Pendulum, angle_normalize, theta_from_obs
+from vcnode.models.spectrum import dominant_frequency, posterior_eigenvalues
+from vcnode.mpc.plan_recorder import PlanRecorder
+from vcnode.systems.pendulum import MAX_TORQUE, Pendulum, angle_normalize, theta_from_obs, true_frequency
 
 #: observed (x, u) pairs the model identifies from
 WINDOW = 30
@@ -51,8 +49,6 @@ NOMINAL = {"g": 10.0, "m": 1.0, "l": 1.0}
 TRAINING_RANGE = TRUNCATE
 #: solvers the model's ``predict`` accepts
 SOLVERS = ("exact", "rk4", "euler", "dopri5")
-#: eigenvalues with |Im λ| below this count as real (no oscillation)
-OSCILLATION_TOL = 1e-4
 
 
 class PendulumSim(Protocol):
@@ -71,11 +67,6 @@ def in_training_range(g: float, m: float, l: float) -> dict[str, bool]:  # noqa:
     lo, hi = TRAINING_RANGE
     return {name: bool(lo * NOMINAL[name] - 1e-9 <= value <= hi * NOMINAL[name] + 1e-9)
             for name, value in (("g", g), ("m", m), ("l", l))}
-
-
-def true_frequency(g: float, l: float) -> float:  # noqa: E741
-    """Small-angle frequency ``sqrt(3 g / (2 l))`` (rad/s) of the rod about θ = π."""
-    return float(np.sqrt(3.0 * g / (2.0 * l)))
 
 
 @dataclass
@@ -187,68 +178,6 @@ def simulate(sim: PendulumSim, state: np.ndarray, torques: np.ndarray) -> np.nda
 def observe(states: np.ndarray) -> np.ndarray:
     """(…, 2) (θ, θ̇) -> (…, 3) (cos θ, sin θ, θ̇)."""
     return np.stack([np.cos(states[..., 0]), np.sin(states[..., 0]), states[..., 1]], axis=-1)
-
-
-def posterior_eigenvalues(
-    predictor: Predictor, d_mean: np.ndarray, d_std: np.ndarray, samples: int, seed: int
-) -> np.ndarray:
-    """Eigenvalues of A_d for ``samples`` posterior draws of the embedding, (K, nz) complex.
-
-    Draws with :func:`vcnode.models.base.sample_embedding` and a generator seeded like
-    :meth:`Predictor.predict`, so draw k here is draw k of the predicted samples.
-    ``d_mean, d_std (E,)``. Models without a ``system(d)`` head give an empty (0, nz) array.
-    """
-    model = predictor.model
-    if samples <= 0 or not hasattr(model, "system"):
-        return np.zeros((0, predictor.latent_dim), dtype=np.complex128)
-    mean = torch.as_tensor(np.asarray(d_mean, dtype=np.float32)[None])
-    logvar = torch.as_tensor(2.0 * np.log(np.maximum(np.asarray(d_std, dtype=np.float64), 1e-30)), dtype=torch.float32)[None]
-    generator = torch.Generator().manual_seed(int(seed))
-    with torch.no_grad():
-        d = sample_embedding(mean, logvar, samples, generator)  # (K, 1, E)
-        disc = zoh_discretise(model.system(d).flatten_samples())
-        lam = latent_eigenvalues(disc.A_d)
-    return lam.numpy().astype(np.complex128)
-
-
-def dominant_frequency(
-    predictor: Predictor, A_d: np.ndarray, window_obs: np.ndarray, dt: float
-) -> tuple[float | None, complex | None, np.ndarray]:
-    """The identified frequency: the oscillatory eigen-mode that moves the rod most.
-
-    Definition. Let ``A_d = V diag(λ) V⁻¹`` and ``z_t = enc(x_t)`` the encoded window
-    (t = 0..29, the states the model saw). Mode i's coordinate is ``c_{i,t} = (V⁻¹ (z_t - z̄))_i``
-    with ``z̄`` the window mean; its effect on the rod's position is the decoder's
-    sensitivity along its eigenvector, ``‖J_pos v_i‖`` with ``J_pos`` the (cos θ, sin θ) rows of
-    ``∂x/∂z`` at ``z̄``. Its amplitude is ``a_i = rms_t |c_{i,t}| · ‖J_pos v_i‖`` (the RMS
-    displacement of (cos θ, sin θ) the mode alone would produce). Among the oscillatory
-    eigenvalues (``|Im λ| > 1e-4``; they come in conjugate pairs with equal ``a_i``), the one
-    with the largest ``a_i`` is ``λ*``, and the identified frequency is the angle it turns
-    per step, ``ω = |arg λ*| / dt`` in rad/s (at most the Nyquist limit π/dt). Real
-    eigenvalues (decay/growth without rotation) carry no frequency; if every eigenvalue is
-    real the frequency is ``None``.
-
-    Returns ``(ω or None, λ* or None, a (nz,))``.
-    """
-    A = np.asarray(A_d, dtype=np.float64)
-    lam, V = np.linalg.eig(A)
-    z = predictor.encode(np.asarray(window_obs, dtype=np.float64)).astype(np.float64)  # (T, nz)
-    z_bar = z.mean(axis=0)
-    try:
-        coords = np.linalg.solve(V, (z - z_bar).T)  # (nz, T) complex
-    except np.linalg.LinAlgError:
-        coords = np.linalg.lstsq(V, (z - z_bar).T, rcond=None)[0]
-    jac = predictor.decoder_jacobian(z_bar.astype(np.float32)).astype(np.float64)[:2]  # (2, nz)
-    gain = np.linalg.norm(jac @ V, axis=0)  # (nz,)
-    amplitude = np.sqrt(np.mean(np.abs(coords) ** 2, axis=1)) * gain
-    oscillatory = np.abs(lam.imag) > OSCILLATION_TOL
-    # Report the amplitudes in the order of the model's eigenvalues (|λ| descending).
-    order = np.argsort(-np.abs(lam), kind="stable")
-    if not np.any(oscillatory):
-        return None, None, amplitude[order]
-    best = int(np.argmax(np.where(oscillatory, amplitude, -np.inf)))
-    lam_star = complex(lam[best].real, abs(lam[best].imag))
-    return float(abs(np.angle(lam_star)) / dt), lam_star, amplitude[order]
 
 
 def run_identify(
@@ -402,29 +331,6 @@ class _SimSystem(Pendulum):
         return np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)[None]
 
 
-class _PlanTap:
-    """Passes a controller through and keeps each step's planned torques and latents."""
-
-    def __init__(self, controller) -> None:
-        self.controller = controller
-        self.name = getattr(controller, "name", "controller")
-        self.needs_history = getattr(controller, "needs_history", True)
-        self.plans: dict[int, tuple[np.ndarray, np.ndarray, float, bool]] = {}
-        self.t = 0
-
-    def reset(self, n: int | None = None) -> None:
-        self.controller.reset(n)
-        self.plans.clear()
-
-    def act_batch(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray):
-        t0 = time.perf_counter()
-        u, info = self.controller.act_batch(obs_history, u_history, obs)
-        seconds = time.perf_counter() - t0
-        self.plans[self.t] = (np.asarray(info.plan[0], dtype=np.float64), np.asarray(info.z_pred[0], dtype=np.float64),
-                              seconds, bool(info.used_safe_action[0]))
-        return u, info
-
-
 def run_mpc(
     predictor: Predictor,
     sim: PendulumSim,
@@ -462,7 +368,7 @@ def run_mpc(
         calibrated = getattr(predictor, "embedding_calibration", None) is not None
         controller = latent_mpc(predictor, "pendulum", {} if calibrated else {"embedding_shift": 0.0}, horizon=MPC_HORIZON)
     horizon = int(controller.config.horizon)
-    tap = _PlanTap(controller)
+    tap = PlanRecorder(controller)
     sim.set_params(float(g), float(m), float(l))  # validates before anything runs
 
     def on_step(t: int) -> None:

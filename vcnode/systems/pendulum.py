@@ -49,6 +49,11 @@ def pendulum_cost(state: np.ndarray, torque: np.ndarray) -> np.ndarray:
     return angle_normalize(state[:, 0]) ** 2 + 0.1 * state[:, 1] ** 2 + 0.001 * tau**2
 
 
+def true_frequency(g: float, l: float) -> float:  # noqa: E741
+    """Small-angle frequency ``sqrt(3 g / (2 l))`` (rad/s) of the rod about its hanging equilibrium."""
+    return float(np.sqrt(3.0 * g / (2.0 * l)))
+
+
 def theta_from_obs(obs: np.ndarray) -> np.ndarray:
     """Angle θ (rad) from observations (..., 3) of (cos θ, sin θ, θ̇)."""
     return np.arctan2(obs[..., 1], obs[..., 0])
