@@ -12,9 +12,7 @@ with at the start of an episode, so the first ``steps`` (30) torques come from a
   spun over the top before the controller takes over. The 30 pairs it leaves are what a
   swing-up produces (saturated torques, large swings), the regime the learned controller
   must predict next, and a heavy pendulum starts its controlled phase with energy it would
-  otherwise spend a swing or two gaining: on 300 development instances (seed 7, gym
-  starts) the learned controller's CaDM success went from 0.843 with Perlin noise to 0.877
-  (heavy ones 0.44 to 0.56), and true-dynamics iLQR's from 0.973 to 0.993.
+  otherwise spend a swing or two gaining (measured: ``docs/experiments/``).
 - ``"perlin"``: seeded open-loop Perlin-noise torques (:func:`excitation_actions`), the
   training data's kind of signal, independent of the state. The closed loops' earlier
   excitation, kept for comparison and for reproducing earlier figures.
