@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, fields
 
+from vcnode.mpc.cartpole.task import CartPoleSwingUp
 from vcnode.mpc.core import LatentMPC, LatentMPCConfig
 from vcnode.mpc.pendulum.task import PendulumSwingUp
 
 #: system name -> its control task (a frozen dataclass of the task's settings)
-TASKS: dict[str, type] = {"pendulum": PendulumSwingUp, "mujoco-pendulum": PendulumSwingUp}
+TASKS: dict[str, type] = {"pendulum": PendulumSwingUp, "mujoco-pendulum": PendulumSwingUp,
+                          "cartpole": CartPoleSwingUp, "mujoco-cartpole": CartPoleSwingUp}
 
 _KINDS = ("int", "float", "str", "bool")
 

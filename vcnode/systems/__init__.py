@@ -8,6 +8,7 @@ _REGISTRY: dict[str, str] = {
     "pendulum": "vcnode.systems.pendulum:Pendulum",
     "mujoco-pendulum": "vcnode.systems.mujoco_pendulum:MujocoPendulum",
     "cartpole": "vcnode.systems.cartpole:CartPole",
+    "mujoco-cartpole": "vcnode.systems.mujoco_cartpole:MujocoCartPole",
     "spiral": "vcnode.systems.spiral:Spiral",
 }
 
@@ -15,7 +16,7 @@ SYSTEM_NAMES = tuple(_REGISTRY)
 
 
 def get_system(name: str, **kwargs) -> System:
-    """Instantiate a system by name (``pendulum``, ``mujoco-pendulum``, ``cartpole``, ``spiral``)."""
+    """Instantiate a system by name (``pendulum``, ``mujoco-pendulum``, ``cartpole``, ``mujoco-cartpole``, ``spiral``)."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown system {name!r}; choose one of {', '.join(SYSTEM_NAMES)}")
     import importlib
