@@ -1,26 +1,35 @@
 """HTTP routes: ``/api/*`` (JSON, documented at ``/docs``) and ``/recordings/<file>``.
 
-Routes only translate: they validate the body (pydantic; a bad body is answered 422 by the
-handler in :mod:`app.main`, with a message naming the field), call :mod:`vcnode.scenario`
-and convert the result (:mod:`app.schemas`). The API has its own simulator, guarded by a
-lock (browser tabs have theirs, see :mod:`app.session`).
+Routes only translate: they validate the body (pydantic, the types of :mod:`app.limits`; a
+bad body is answered 422 by the handler in :mod:`app.main`, with a message naming the
+field), call :mod:`vcnode.scenario` and convert the result (:mod:`app.schemas`). Compute runs
+on the bounded pool of :mod:`app.compute`, never on the event loop: ``/api/health`` and the
+page answer at once while it works. Each request borrows its own simulator; the JSON of the
+result is made on the worker too. A full queue is answered 503 with ``Retry-After``, a
+request past its timeout 504 (a swing-up is stopped), and work whose client has gone is
+dropped.
 """
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 
-from app.recorder import list_recordings
+from app.compute import Busy, ClientGone
+from app.recorder import list_recordings, recording_file
 from app.schemas import (
+    ComputeStats,
     Health,
     IdentifyRequest,
     IdentifyResponse,
     MPCRequest,
     MPCResponse,
+    Problem,
     RecordingList,
     identify_response,
     mpc_response,
@@ -30,21 +39,52 @@ from vcnode.scenario import run_identify, run_mpc
 router = APIRouter(prefix="/api", tags=["explorer"])
 files = APIRouter(tags=["recordings"])
 
+#: the error answers of a computing route, as documented in the OpenAPI schema
+COMPUTE_ERRORS: dict[int | str, dict[str, Any]] = {
+    400: {"model": Problem, "description": "a body that is not UTF-8 JSON, or a bad Content-Length"},
+    403: {"model": Problem, "description": "a foreign Host or Origin"},
+    413: {"model": Problem, "description": "the body is larger than max_body_bytes"},
+    422: {"model": Problem, "description": "a bad body: message names the field"},
+    503: {"model": Problem, "description": "the compute queue is full (see Retry-After)"},
+    504: {"model": Problem, "description": "no result within the request's timeout"},
+}
+READ_ERRORS: dict[int | str, dict[str, Any]] = {403: COMPUTE_ERRORS[403]}
+
 
 def _ctx(request: Request) -> Any:
     return request.app.state.ctx
 
 
-@router.get("/health", response_model=Health)
-def health(request: Request) -> Health:
-    """Liveness, the viser port the page embeds and the number of open tabs."""
+async def _compute(request: Request, job: Callable[[threading.Event], bytes], timeout_s: float) -> Response:
+    """Run ``job`` on the pool and answer its JSON (see the module docstring for the errors)."""
+    try:
+        body = await _ctx(request).pool.run(job, timeout_s, client_gone=request.is_disconnected)
+    except Busy as exc:
+        raise HTTPException(status_code=503, detail=str(exc), headers={"Retry-After": str(exc.retry_after_s)}) from None
+    except TimeoutError:
+        raise HTTPException(status_code=504, detail=f"no result within {timeout_s:g} s (the server is loaded; "
+                                                    "try again later)") from None
+    except ClientGone:  # nobody reads this answer
+        raise HTTPException(status_code=503, detail="the client disconnected") from None
+    except ValueError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    return Response(content=body, media_type="application/json")
+
+
+@router.get("/health", response_model=Health, responses=READ_ERRORS)
+async def health(request: Request) -> Health:
+    """Liveness, the viser port the page embeds and the number of open tabs (never waits on compute)."""
     ctx = _ctx(request)
+    pool = ctx.pool
+    compute = ComputeStats(workers=pool.workers, queue=pool.queue, in_flight=pool.in_flight, rejected=pool.rejected,
+                           timed_out=pool.timed_out, abandoned=pool.abandoned)
     return Health(status="ok", model=str(ctx.settings.model), viser_port=ctx.viser_port,
-                  sessions=len(ctx.explorer.sessions()), recordings=ctx.settings.recordings is not None)
+                  sessions=len(ctx.explorer.sessions()), recordings=ctx.settings.recordings is not None,
+                  compute=compute)
 
 
-@router.get("/model")
-def model_card(request: Request) -> dict[str, Any]:
+@router.get("/model", responses=READ_ERRORS)
+async def model_card(request: Request) -> dict[str, Any]:
     """The model card: architecture summary, training system and the saved card."""
     ctx = _ctx(request)
     loaded = ctx.predictor.loaded
@@ -77,42 +117,46 @@ def _training_summary(card: dict[str, Any]) -> str | None:
     return ", ".join(p for p in parts if p) or None
 
 
-@router.post("/identify", response_model=IdentifyResponse)
-def identify(body: IdentifyRequest, request: Request) -> IdentifyResponse:
+@router.post("/identify", response_model=IdentifyResponse, responses=COMPUTE_ERRORS)
+async def identify(body: IdentifyRequest, request: Request) -> Response:
     """Excite the pendulum for 30 steps (seeded Perlin torques), identify, predict the next
     30 steps under fresh seeded torques with K posterior samples, and compare with the truth."""
     ctx = _ctx(request)
-    with ctx.api_lock:
-        try:
-            result = run_identify(ctx.predictor, ctx.api_sim, body.g, body.m, body.l, seed=body.seed,
+
+    def job(_cancel: threading.Event) -> bytes:
+        with ctx.sims.borrow() as sim:
+            result = run_identify(ctx.predictor, sim, body.g, body.m, body.l, seed=body.seed,
                                   solver=body.solver, samples=body.samples)
-        except ValueError as exc:
-            raise HTTPException(status_code=422, detail=str(exc)) from None
-    return identify_response(result)
+        return identify_response(result).model_dump_json().encode()
+
+    return await _compute(request, job, ctx.settings.identify_timeout_s)
 
 
-@router.post("/mpc", response_model=MPCResponse)
-def mpc(body: MPCRequest, request: Request) -> MPCResponse:
+@router.post("/mpc", response_model=MPCResponse, responses=COMPUTE_ERRORS)
+async def mpc(body: MPCRequest, request: Request) -> Response:
     """Swing the pendulum up from hanging down with the latent MPC (24-step plans): the
     closed-loop trajectory, every plan, the running cost and success by the strict rule."""
     ctx = _ctx(request)
-    with ctx.api_lock:
-        try:
-            result = run_mpc(ctx.predictor, ctx.api_sim, body.g, body.m, body.l, seed=body.seed, steps=body.steps,
-                             excitation=body.excitation)
-        except ValueError as exc:
-            raise HTTPException(status_code=422, detail=str(exc)) from None
-    return mpc_response(result)
+
+    def job(cancel: threading.Event) -> bytes:
+        with ctx.sims.borrow() as sim:
+            result = run_mpc(ctx.predictor, sim, body.g, body.m, body.l, seed=body.seed, steps=body.steps,
+                             excitation=body.excitation, should_stop=cancel.is_set)
+        if result.cancelled:
+            raise ClientGone("stopped")
+        return mpc_response(result).model_dump_json().encode()
+
+    return await _compute(request, job, ctx.settings.mpc_timeout_s)
 
 
-@router.get("/sessions")
-def sessions(request: Request) -> list[dict[str, Any]]:
+@router.get("/sessions", responses=READ_ERRORS)
+async def sessions(request: Request) -> list[dict[str, Any]]:
     """What every open browser tab currently shows (parameters, eigenvalues, prediction):
     for debugging and the browser test."""
     return [s.snapshot() for s in _ctx(request).explorer.sessions()]
 
 
-@router.get("/recordings", response_model=RecordingList)
+@router.get("/recordings", response_model=RecordingList, responses=READ_ERRORS)
 def recordings(request: Request) -> RecordingList:
     """The Rerun recordings on disk (one per browser tab), newest first."""
     ctx = _ctx(request)
@@ -121,15 +165,15 @@ def recordings(request: Request) -> RecordingList:
                          recordings=list_recordings(folder, ctx.explorer.active_recordings()))
 
 
-@files.get("/recordings/{name}", response_class=FileResponse)
+@files.get("/recordings/{name}", response_class=FileResponse,
+           responses={**READ_ERRORS, 404: {"model": Problem, "description": "no such recording"}})
 def download_recording(name: str, request: Request) -> FileResponse:
-    """Download one ``.rrd`` file by name (only files of the recordings folder)."""
+    """Download one ``.rrd`` file by name (only regular files of the recordings folder; a
+    symbolic link is never followed)."""
     folder: Path | None = _ctx(request).settings.recordings
     if folder is None:
         raise HTTPException(status_code=404, detail="recording is off on this server")
-    if Path(name).name != name or not name.endswith(".rrd"):
-        raise HTTPException(status_code=404, detail=f"no recording named {name!r}")
-    path = folder / name
-    if not path.is_file():
-        raise HTTPException(status_code=404, detail=f"no recording named {name!r}")
+    path = recording_file(folder, name)
+    if path is None:
+        raise HTTPException(status_code=404, detail=f"no recording named {name[:80]!r}")
     return FileResponse(path, media_type="application/octet-stream", filename=name)

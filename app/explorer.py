@@ -10,9 +10,13 @@ the closed loop and the running cost. The scene shows the pendulum at the curren
 translucent ghosts of the predicted motion and the tip paths (window, truth, prediction).
 
 Every control change asks the tab's session for a new identification (coalesced, see
-:mod:`app.session`), so the views follow a slider while it moves. Writes to a tab's GUI and
-scene happen under the tab's ``_view_lock``: the computing thread and the MPC playback
-thread never interleave.
+:mod:`app.session`), so the views follow a slider while it moves. A value the tab sends is
+checked against the API's limits (:mod:`app.limits`) before anything uses it: a refused one
+(a page driving the websocket directly can send any number) leaves the session unchanged,
+puts the control back and says why in the status line. Writes to a tab's GUI and scene
+happen under the tab's ``_view_lock``: the computing thread and the MPC playback thread
+never interleave. The callbacks are registered only once the GUI and the scene exist, so an
+early message from the tab never finds half a tab.
 """
 
 from __future__ import annotations
@@ -27,9 +31,10 @@ import numpy as np
 import viser
 
 from app import views
+from app.memory import Reaper
 from app.recorder import open_session_recording
 from vcnode.recording.session import SessionRecording
-from app.schemas import MAX_SAMPLES, PARAM_LIMITS, TRAINING_LIMITS
+from app.limits import MAX_SAMPLES, MAX_SEED, PARAM_LIMITS, TRAINING_LIMITS
 from app.session import Cancelled, Session
 from vcnode.mpc.excitation import EXCITATIONS
 from vcnode.scenario import SOLVERS, WINDOW, IdentifyResult, MPCResult
@@ -94,9 +99,9 @@ class ExplorerTab:
         self._playback_stop = threading.Event()
         self._playback: threading.Thread | None = None
         self._rod_length: float | None = None
-        self._quiet = threading.Event()  # set while the server itself writes control values
         self._build_gui()
         self._build_scene()
+        self._wire_callbacks()  # last: a callback may run as soon as it is registered
 
     # -- construction ---------------------------------------------------------------------------
     def _build_gui(self) -> None:
@@ -121,7 +126,7 @@ class ExplorerTab:
 
         with gui.add_folder("2 · Excite and identify"):
             gui.add_markdown(STEP_EXCITE)
-            self.seed = gui.add_number("seed", initial_value=p.seed, min=0, max=2**31 - 1, step=1)
+            self.seed = gui.add_number("seed", initial_value=p.seed, min=0, max=MAX_SEED, step=1)
             self.new_excitation = gui.add_button("New excitation", icon=viser.Icon.WAVE_SINE,
                                                  hint="next seed: new start state and torques")
             self.solver = gui.add_dropdown("solver", SOLVERS, initial_value=p.solver)
@@ -163,12 +168,19 @@ class ExplorerTab:
 
         self.status = gui.add_markdown("")
 
-        for name, slider in self.sliders.items():
-            slider.on_update(self._param_callback(name))
-        self.seed.on_update(lambda _e: self._changed(seed=int(self.seed.value)))
-        self.solver.on_update(lambda _e: self._changed(solver=str(self.solver.value)))
-        self.samples.on_update(lambda _e: self._changed(samples=int(self.samples.value)))
-        self.excitation.on_update(lambda _e: self.session.update(excitation=str(self.excitation.value)))
+    def _controls(self) -> dict[str, Any]:
+        return {**self.sliders, "seed": self.seed, "solver": self.solver, "samples": self.samples,
+                "excitation": self.excitation}
+
+    def _wire_callbacks(self) -> None:
+        controls = self._controls()
+        for name, handle in controls.items():
+            handle.on_update(self._control_callback(name, handle, identify=name != "excitation"))
+        # a value the tab sent while its GUI was being built reached the control but no callback
+        p = self.session.params
+        early = {name: handle.value for name, handle in controls.items() if handle.value != getattr(p, name)}
+        if early:
+            self._changed(False, **early)  # checked like any other; the tab's first identification follows
         self.new_excitation.on_click(lambda _e: self._next_seed())
         self.identify_button.on_click(lambda _e: self.request_identify())
         self.mpc_button.on_click(lambda _e: self.request_mpc())
@@ -209,39 +221,46 @@ class ExplorerTab:
                           position=(0.0, 0.0, length / 2), opacity=opacity)
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _param_callback(self, name: str) -> Callable[[Any], None]:
-        def callback(_event: Any) -> None:
-            self._changed(**{name: float(self.sliders[name].value)})
+    def _control_callback(self, name: str, handle: Any, identify: bool) -> Callable[[Any], None]:
+        def callback(event: Any) -> None:
+            if getattr(event, "client", None) is None:  # the server wrote the value (reset, next seed)
+                return
+            self._changed(identify, **{name: handle.value})
         return callback
 
-    def _changed(self, **changes: Any) -> None:
-        if self._quiet.is_set():  # a programmatic update (reset, next seed): the caller requests
+    def _changed(self, identify: bool = True, **changes: Any) -> None:
+        try:
+            self.session.update(**changes)
+        except ValueError as exc:  # outside the API's limits: keep the session, put the control back
+            self._show_controls(self.session.params)
+            with self._view_lock:
+                self.status.content = f"**⚠ refused:** {exc}"
             return
-        self.session.update(**changes)
-        self.request_identify()
+        if identify:
+            self.request_identify()
+
+    def _show_controls(self, p: Any) -> None:
+        """Set every control to the session's parameters ``p`` (no callback reacts)."""
+        for name, slider in self.sliders.items():
+            slider.value = float(getattr(p, name))
+        self.seed.value = p.seed
+        self.solver.value = p.solver
+        self.samples.value = p.samples
+        self.excitation.value = p.excitation
 
     def _next_seed(self) -> None:
         seed = int(self.session.params.seed) + 1
-        self.session.update(seed=seed)
-        self._quiet.set()
         try:
-            self.seed.value = seed
-        finally:
-            self._quiet.clear()
+            self.session.update(seed=seed)
+        except ValueError as exc:  # past the largest seed
+            with self._view_lock:
+                self.status.content = f"**⚠ refused:** {exc}"
+            return
+        self.seed.value = seed
         self.request_identify()
 
     def _reset(self) -> None:
-        p = self.session.reset()
-        self._quiet.set()
-        try:
-            for name, slider in self.sliders.items():
-                slider.value = float(getattr(p, name))
-            self.seed.value = p.seed
-            self.solver.value = p.solver
-            self.samples.value = p.samples
-            self.excitation.value = p.excitation
-        finally:
-            self._quiet.clear()
+        self._show_controls(self.session.reset())
         self.request_identify()
 
     def request_identify(self) -> None:
@@ -423,7 +442,14 @@ def _placeholder_identify() -> IdentifyResult:
 
 
 class Explorer:
-    """Attaches the explorer to a viser server: a tab per client, closed on disconnect."""
+    """Attaches the explorer to a viser server: a tab per client, closed on disconnect.
+
+    viser runs the connect and disconnect callbacks of a client on its thread pool, so a tab
+    can go away while its GUI is still being built: the disconnect then marks it, and the
+    connect closes the new tab itself. A tab that fails to build is closed too, so every
+    session (its recording stream, threads and simulator) ends with its tab. ``pool``: the
+    server's :class:`app.compute.ComputePool` (tabs compute on its workers), or None (each
+    tab computes in viser's callback threads)."""
 
     def __init__(
         self,
@@ -432,15 +458,20 @@ class Explorer:
         make_sim: Callable[[], Any],
         recordings: Path | None = None,
         model_path: str = "",
+        pool: Any | None = None,
     ) -> None:
         self.server = server
         self._predictor = predictor
         self._make_sim = make_sim
         self._recordings = recordings
         self._model_path = model_path
+        self._pool = pool
         self._tabs: dict[int, ExplorerTab] = {}
+        self._building: set[int] = set()
+        self._gone: set[int] = set()
         self._lock = threading.Lock()
         self._closed = False
+        self._reaper = Reaper()
         # every new tab starts looking at the pendulum's swing plane (x-z) from +y, z up
         server.initial_camera.position = (0.0, 4.2, 0.3)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
@@ -456,26 +487,53 @@ class Explorer:
                                       {"model": self._model_path, **({"card": card} if card else {})})
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        session_id = f"tab{client.client_id}-{int(time.time() * 1000) % 100000:05d}"
-        try:
-            recorder = self._recorder(session_id)
-        except Exception as exc:  # a bad recordings folder must not break the explorer
-            print(f"explorer: recording off for {session_id}: {exc}")
-            recorder = None
-        session = Session(session_id, self._predictor, self._make_sim(), recorder)
-        tab = ExplorerTab(client, session)
+        cid = client.client_id
         with self._lock:
             if self._closed:
-                session.close()
                 return
-            self._tabs[client.client_id] = tab
+            self._building.add(cid)
+        session_id = f"tab{cid}-{int(time.time() * 1000) % 100000:05d}"
+        session: Session | None = None
+        recorder = None
+        try:
+            try:
+                recorder = self._recorder(session_id)
+            except Exception as exc:  # a bad recordings folder must not break the explorer
+                print(f"explorer: recording off for {session_id}: {exc}")
+            submit = None if self._pool is None else self._pool.submit_tab
+            session = Session(session_id, self._predictor, self._make_sim(), recorder, submit=submit)
+            tab = ExplorerTab(client, session)
+        except Exception as exc:  # the tab went away while its GUI was built, or a bug: release it all
+            if session is not None:
+                session.close()
+            elif recorder is not None:
+                recorder.close()
+            with self._lock:
+                self._building.discard(cid)
+                self._gone.discard(cid)
+            print(f"explorer: tab {session_id} not opened: {type(exc).__name__}: {exc}")
+            return
+        with self._lock:
+            self._building.discard(cid)
+            gone = cid in self._gone or self._closed
+            self._gone.discard(cid)
+            if not gone:
+                self._tabs[cid] = tab
+        if gone:
+            tab.close()
+            return
         tab.request_identify()
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
+        cid = client.client_id
         with self._lock:
-            tab = self._tabs.pop(client.client_id, None)
+            tab = self._tabs.pop(cid, None)
+            if tab is None and cid in self._building:
+                self._gone.add(cid)  # the connect, still building, closes it
         if tab is not None:
             tab.close()
+            del tab
+            self._reaper.request()
 
     def tabs(self) -> list[ExplorerTab]:
         with self._lock:
@@ -501,3 +559,4 @@ class Explorer:
             tabs, self._tabs = list(self._tabs.values()), {}
         for tab in tabs:
             tab.close()
+        self._reaper.stop()

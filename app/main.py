@@ -3,31 +3,42 @@
 ``create_app(settings)`` returns an app whose lifespan
 
 1. loads the checkpoint (``vcnode.models.checkpoint.load_checkpoint``) into a ``Predictor``
-   (unless one is passed in) and warms it up with one identification;
-2. starts the viser server on ``settings.viser_port`` (0: a free port) with the explorer,
-   which gives every browser tab its own session, simulator and recording;
-3. on shutdown closes every session (flushing its ``.rrd``) and stops viser.
+   (unless one is passed in), checks that it models a pendulum, and warms it up with one
+   identification;
+2. repairs the recordings a killed server left unfinished (and says which);
+3. starts the compute pool (:mod:`app.compute`) and the viser server on
+   ``settings.viser_port`` (0: a free port) with the explorer, which gives every browser tab
+   its own session, simulator and recording; viser's handshake checks ``Host`` and
+   ``Origin`` like the HTTP side (:mod:`app.guard`);
+4. on shutdown closes every session (flushing its ``.rrd``), the pool and viser.
 
-Bad requests are answered 422 with ``{"message": "<field>: <what is wrong>", "detail": [...]}``.
+Every error is answered with ``{"message": "<what is wrong>", "detail": ...}``: 403 for a
+foreign ``Host``/``Origin``, 413 for a body over ``max_body_bytes``, 422 for a bad body
+(``"<field>: <rule> (got <short quote>)"``, the quote at most 40 characters), 503 with
+``Retry-After`` when the compute queue is full, 504 after the request's timeout.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from fastapi import FastAPI, Request
-from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
-from fastapi.staticfiles import StaticFiles
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.compute import ShedLoad
+from app.guard import Guard, RequestGuard, guarded_viser_handshake
+from app.static_files import MemoryStatic
+from app.limits import error_lines, quote
 from app.settings import STATIC_DIR, Settings
+
+#: systems whose checkpoints the explorer can drive (it simulates a pendulum)
+PENDULUM_SYSTEMS = ("pendulum", "mujoco-pendulum")
 
 
 def _mount_offline_docs(app: FastAPI) -> None:
@@ -35,10 +46,10 @@ def _mount_offline_docs(app: FastAPI) -> None:
     import swagger_ui_bundle
     from fastapi.openapi.docs import get_swagger_ui_html
 
-    app.mount("/docs-assets", StaticFiles(directory=swagger_ui_bundle.swagger_ui_path), name="docs-assets")
+    app.mount("/docs-assets", MemoryStatic(swagger_ui_bundle.swagger_ui_path), name="docs-assets")
 
     @app.get("/docs", include_in_schema=False)
-    def docs() -> Response:
+    async def docs() -> Response:
         return get_swagger_ui_html(
             openapi_url=app.openapi_url or "/openapi.json",
             title=f"{app.title} - API docs",
@@ -57,8 +68,10 @@ class AppContext:
     viser: Any
     viser_port: int
     explorer: Any
-    api_sim: Any
-    api_lock: threading.Lock
+    pool: Any
+    """:class:`app.compute.ComputePool`"""
+    sims: Any
+    """:class:`app.compute.SimPool` of the API's requests"""
 
 
 def make_sim(system: str) -> Any:
@@ -70,37 +83,33 @@ def make_sim(system: str) -> Any:
     return MujocoPendulumSim(mode="compatible")
 
 
-def _field(loc: tuple[Any, ...]) -> str:
-    parts = [str(p) for p in loc if p not in ("body", "query", "path")]
-    return ".".join(parts) or "body"
+#: at most this many validation errors are listed in a 422 answer
+MAX_ERRORS = 10
 
 
 def validation_message(errors: list[dict[str, Any]]) -> str:
     """One readable line per problem: ``g: Input should be less than or equal to 20 (got 50)``."""
-    lines = []
-    for err in errors:
-        where = _field(tuple(err.get("loc", ())))
-        got = f" (got {err['input']!r})" if "input" in err and err.get("type") != "missing" and not isinstance(
-            err["input"], dict) else ""
-        lines.append(f"{where}: {err.get('msg', 'invalid')}{got}")
+    lines = error_lines(errors[:MAX_ERRORS])
+    if len(errors) > MAX_ERRORS:
+        lines.append(f"… and {len(errors) - MAX_ERRORS} more")
     return "; ".join(lines)
 
 
-def _json_safe(value: Any) -> Any:
-    """Non-finite floats (a NaN sent by the client) as strings: JSON has no NaN."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return repr(value)
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
+def _short_error(err: dict[str, Any]) -> dict[str, Any]:
+    """A pydantic error as JSON with its input quoted short (never the whole input)."""
+    out: dict[str, Any] = {"loc": [p if isinstance(p, (int, str)) else str(p) for p in err.get("loc", ())],
+                           "msg": str(err.get("msg", "")), "type": str(err.get("type", ""))}
+    if "input" in err and err.get("type") != "missing":
+        value = err["input"]
+        plain = isinstance(value, (int, str)) or (isinstance(value, float) and math.isfinite(value))
+        out["input"] = value if plain and len(repr(value)) <= 40 else quote(value)
+    return out
 
 
 async def _on_validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
     errors = list(exc.errors())
     return JSONResponse(status_code=422, content={"message": validation_message(errors),
-                                                  "detail": _json_safe(jsonable_encoder(errors))})
+                                                  "detail": [_short_error(e) for e in errors[:MAX_ERRORS]]})
 
 
 async def _on_http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -112,7 +121,19 @@ async def _on_http_error(_: Request, exc: StarletteHTTPException) -> JSONRespons
 
 
 async def _on_unexpected(_: Request, exc: Exception) -> JSONResponse:
-    return JSONResponse(status_code=500, content={"message": f"internal error: {type(exc).__name__}: {exc}"})
+    return JSONResponse(status_code=500, content={"message": f"internal error: {type(exc).__name__}: {quote(str(exc), 200)}"})
+
+
+def check_pendulum_model(predictor: Any) -> None:
+    """``ValueError`` unless ``predictor``'s checkpoint models a pendulum with (cos θ, sin θ, θ̇)
+    observations and one torque: the explorer can simulate nothing else."""
+    loaded = getattr(predictor, "loaded", None)
+    system = getattr(loaded, "system", None)
+    if system not in PENDULUM_SYSTEMS:
+        raise ValueError(f"the explorer drives a pendulum model; this checkpoint models {system!r}")
+    if (predictor.obs_dim, predictor.action_dim) != (3, 1):
+        raise ValueError(f"a pendulum model has 3 observations and 1 action, this one "
+                         f"{predictor.obs_dim} and {predictor.action_dim}")
 
 
 def create_app(
@@ -130,8 +151,10 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         import viser
 
+        from app.compute import ComputePool, SimPool
         from app.explorer import Explorer
         from app.ports import reserve_port
+        from app.recorder import repair_unfinished
         from vcnode.models.checkpoint import load_checkpoint
         from vcnode.models.predictor import Predictor
         from vcnode.scenario import run_identify
@@ -140,26 +163,47 @@ def create_app(
 
         torch.set_num_threads(settings.torch_threads)
         pred = predictor if predictor is not None else Predictor(load_checkpoint(settings.model))
-        api_sim = make_sim(settings.system)
-        run_identify(pred, api_sim, 10.0, 1.0, 1.0, seed=0, samples=4)  # warm-up (first-call overheads)
-        requested = settings.viser_port or reserve_port(settings.host, 0)
-        server = viser.ViserServer(host=settings.host, port=requested, verbose=False)
-        viser_port = int(server.get_port())
-        if viser_port != requested:
-            say(f"note: viser port {requested} was taken; viser listens on {viser_port} instead")
+        check_pendulum_model(pred)
+        sims = SimPool(lambda: make_sim(settings.system))
+        with sims.borrow() as sim:
+            run_identify(pred, sim, 10.0, 1.0, 1.0, seed=0, samples=4)  # warm-up (first-call overheads)
         if settings.recordings is not None:
             settings.recordings.mkdir(parents=True, exist_ok=True)
+            for line in repair_unfinished(settings.recordings):
+                say(line)
+        requested = settings.viser_port or reserve_port(settings.host, 0)
+        state["viser_port"] = requested
+        with guarded_viser_handshake(_guard):
+            server = viser.ViserServer(host=settings.host, port=requested, verbose=False)
+        viser_port = int(server.get_port())
+        state["viser_port"] = viser_port
+        if viser_port != requested:
+            say(f"note: viser port {requested} was taken; viser listens on {viser_port} instead")
+        pool = ComputePool(settings.compute_workers, settings.compute_queue)
         explorer = Explorer(server, pred, lambda: make_sim(settings.system), settings.recordings,
-                            model_path=str(settings.model))
-        app.state.ctx = AppContext(settings, pred, server, viser_port, explorer, api_sim, threading.Lock())
+                            model_path=str(settings.model), pool=pool)
+        app.state.ctx = AppContext(settings, pred, server, viser_port, explorer, pool, sims)
         say(f"vcnode explorer: http://{settings.host}:{settings.port}/  (viser GUI on port {viser_port}; "
             f"recordings: {settings.recordings or 'off'})")
         try:
             yield
         finally:
             explorer.close()
+            pool.close()
             server.stop()
             say("explorer: sessions closed, recordings flushed")
+
+    guards: dict[tuple[int, int], Guard] = {}
+    state: dict[str, int] = {"viser_port": settings.viser_port}
+
+    def _guard() -> Guard:
+        # the viser port is known only once viser listens (settings.port once uvicorn's socket is bound)
+        key = (settings.port, state["viser_port"])
+        guard = guards.get(key)
+        if guard is None:
+            guard = guards[key] = Guard.for_settings(settings.host, key, settings.allowed_hosts,
+                                                     settings.allowed_origins)
+        return guard
 
     app = FastAPI(
         title="vcnode explorer",
@@ -172,20 +216,25 @@ def create_app(
     app.add_exception_handler(RequestValidationError, _on_validation_error)  # type: ignore[arg-type]
     app.add_exception_handler(StarletteHTTPException, _on_http_error)  # type: ignore[arg-type]
     app.add_exception_handler(Exception, _on_unexpected)
+    # the last one added runs first: Host/Origin and the body limit, then load shedding
+    app.add_middleware(ShedLoad, paths=("/api/identify", "/api/mpc"))
+    app.add_middleware(RequestGuard, guard=_guard, max_body_bytes=settings.max_body_bytes)
 
     from app.api import files, router
 
     app.include_router(router)
     app.include_router(files)
-    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount("/static", MemoryStatic(STATIC_DIR), name="static")
     _mount_offline_docs(app)
 
     @app.get("/favicon.ico", include_in_schema=False)
-    def favicon() -> Response:
+    async def favicon() -> Response:
         return Response(status_code=204)
 
+    index_html = (STATIC_DIR / "index.html").read_bytes()
+
     @app.get("/", include_in_schema=False)
-    def index() -> FileResponse:
-        return FileResponse(STATIC_DIR / "index.html")
+    async def index() -> Response:
+        return Response(index_html, media_type="text/html")
 
     return app

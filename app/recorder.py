@@ -3,7 +3,9 @@
 Only glue: the recording itself is :class:`vcnode.recording.session.SessionRecording` (its
 runs sit side by side on the ``step`` and ``mpc_step`` timelines). The file is complete
 (flushed, footer written) after ``close()``, which the server calls when a tab disconnects
-and when it stops. Also lists the recordings folder for the page.
+and when it stops; a file left unfinished by a killed server is repaired when the next one
+starts (:func:`repair_unfinished`). Also lists the recordings folder for the page: regular
+``.rrd`` files only, never a symbolic link (which could point anywhere).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from vcnode.recording.session import SessionRecording
+from vcnode.recording.session import RecordingError, SessionRecording, repair_recording, unfinished_recordings
 
 APP_ID = "vcnode-explorer"
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -32,14 +34,29 @@ def open_session_recording(folder: Path, session_id: str, run_info: dict[str, An
     return SessionRecording(path, APP_ID, info)
 
 
+def recording_file(folder: Path, name: str) -> Path | None:
+    """``folder/name`` if ``name`` is a plain ``.rrd`` file name and that file is a regular
+    file directly in ``folder`` (not a symbolic link, not a folder); else None."""
+    if not name.endswith(".rrd") or Path(name).name != name or name.startswith(".") or "\x00" in name:
+        return None
+    path = folder / name
+    try:
+        if path.is_symlink() or not path.is_file() or path.resolve().parent != folder.resolve():
+            return None
+    except OSError:
+        return None
+    return path
+
+
 def list_recordings(folder: Path | None, active: set[Path] | None = None) -> list[dict[str, Any]]:
     """The ``.rrd`` files in ``folder``, newest first: name, size in bytes, modification time
-    (UTC ISO), whether a tab is still recording into it."""
+    (UTC ISO), whether a tab is still recording into it. Symbolic links are left out."""
     if folder is None or not folder.is_dir():
         return []
     active = active or set()
     rows = []
-    for path in sorted(folder.glob("*.rrd"), key=lambda p: p.stat().st_mtime, reverse=True):
+    paths = [p for p in folder.glob("*.rrd") if recording_file(folder, p.name) is not None]
+    for path in sorted(paths, key=lambda p: p.stat().st_mtime, reverse=True):
         stat = path.stat()
         rows.append({
             "name": path.name,
@@ -49,3 +66,16 @@ def list_recordings(folder: Path | None, active: set[Path] | None = None) -> lis
             "url": f"/recordings/{path.name}",
         })
     return rows
+
+
+def repair_unfinished(folder: Path) -> list[str]:
+    """Repair the recordings in ``folder`` that a killed server left without their footer
+    (:func:`vcnode.recording.session.repair_recording`); one line per file for the log."""
+    lines = []
+    for path in unfinished_recordings(folder):
+        try:
+            repair_recording(path)
+            lines.append(f"recordings: repaired {path.name} (left unfinished by a server that was killed)")
+        except RecordingError as exc:
+            lines.append(f"recordings: could not repair {path.name}: {exc}")
+    return lines

@@ -1,7 +1,9 @@
-"""Request and response bodies of the explorer API (pydantic), and the parameter limits.
+"""Request and response bodies of the explorer API (pydantic).
 
-Parameters may go beyond the training range (0.4–1.6 × nominal) up to
-:data:`PARAM_LIMITS` (0.2–2 × nominal); responses say which are out of distribution.
+The request fields are the types of :mod:`app.limits` (the one definition of the limits,
+shared with a browser tab's controls): strict, bounded, finite. Parameters may go beyond the
+training range (0.4–1.6 × nominal) up to :data:`PARAM_LIMITS` (0.2–2 × nominal); responses
+say which are out of distribution.
 """
 
 from __future__ import annotations
@@ -11,50 +13,56 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from vcnode.scenario import NOMINAL, SOLVERS, TRAINING_RANGE, IdentifyResult, MPCResult
-
-#: how far the explorer lets each parameter go: 0.2–2 × nominal (g m/s², m kg, l m)
-EXPLORER_RANGE = (0.2, 2.0)
-PARAM_LIMITS: dict[str, tuple[float, float]] = {k: (EXPLORER_RANGE[0] * v, EXPLORER_RANGE[1] * v) for k, v in NOMINAL.items()}
-TRAINING_LIMITS: dict[str, tuple[float, float]] = {k: (TRAINING_RANGE[0] * v, TRAINING_RANGE[1] * v) for k, v in NOMINAL.items()}
-MAX_SAMPLES = 64
-MAX_SEED = 2**31 - 1
-
-Solver = Literal["exact", "rk4", "euler", "dopri5"]
-assert set(SOLVERS) == set(Solver.__args__)  # type: ignore[attr-defined]
-
-
-def _param(name: str, unit: str) -> Any:
-    lo, hi = PARAM_LIMITS[name]
-    tlo, thi = TRAINING_LIMITS[name]
-    return Field(..., ge=lo, le=hi, allow_inf_nan=False,
-                 description=f"{name} in {unit}, {lo:g}–{hi:g} (trained on {tlo:g}–{thi:g})")
+from app.limits import (  # noqa: F401  (re-exported: the names the app used before app.limits)
+    EXPLORER_RANGE,
+    MAX_SAMPLES,
+    MAX_SEED,
+    PARAM_LIMITS,
+    TRAINING_LIMITS,
+    Excitation,
+    Gravity,
+    Length,
+    Mass,
+    MPCSteps,
+    Samples,
+    Seed,
+    Solver,
+)
+from vcnode.scenario import IdentifyResult, MPCResult
 
 
 class PendulumParams(BaseModel):
     """The pendulum instance and the seed of its excitation."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
-    g: float = _param("g", "m/s²")
-    m: float = _param("m", "kg")
-    l: float = _param("l", "m")  # noqa: E741
-    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of the start state and Perlin torques")
+    g: Gravity
+    m: Mass
+    l: Length  # noqa: E741
+    seed: Seed = 0
 
 
 class IdentifyRequest(PendulumParams):
     """``POST /api/identify``."""
 
     solver: Solver = Field("exact", description="ODE solver of the prediction")
-    samples: int = Field(16, ge=0, le=MAX_SAMPLES, description="posterior samples K for the band and the cloud")
+    samples: Samples = 16
 
 
 class MPCRequest(PendulumParams):
     """``POST /api/mpc``: a swing-up from hanging down at rest."""
 
-    steps: int = Field(200, ge=10, le=400, description="closed-loop control steps (0.05 s each)")
-    excitation: Literal["pump", "perlin"] = Field(
+    steps: MPCSteps = 200
+    excitation: Excitation = Field(
         "pump", description="the first 30 steps: energy pumping (model-free) or Perlin torques drawn from seed")
+
+
+class Problem(BaseModel):
+    """The body of every error answer (4xx, 5xx): one readable ``message``; ``detail`` is
+    the list of validation errors (422) or the message again."""
+
+    message: str
+    detail: Any = None
 
 
 class Complex(BaseModel):
@@ -203,12 +211,24 @@ def mpc_response(r: MPCResult) -> MPCResponse:
     )
 
 
+class ComputeStats(BaseModel):
+    """The compute pool now (:mod:`app.compute`): its size and what it refused."""
+
+    workers: int
+    queue: int = Field(description="API computations that may wait for a worker")
+    in_flight: int = Field(description="API computations running or waiting now")
+    rejected: int = Field(description="answered 503 because the queue was full (since start)")
+    timed_out: int = Field(description="answered 504 (since start)")
+    abandoned: int = Field(description="dropped because the client disconnected (since start)")
+
+
 class Health(BaseModel):
     status: Literal["ok"]
     model: str
     viser_port: int
     sessions: int
     recordings: bool
+    compute: ComputeStats
 
 
 class RecordingList(BaseModel):

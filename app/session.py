@@ -23,7 +23,9 @@ racing:
 
 Results are published by the computing thread through the ``show`` callback given with the
 request (the explorer's view update), still inside the single flight, so the GUI of a tab
-is only ever written by one thread at a time.
+is only ever written by one thread at a time. With a ``submit`` function (the server's
+:meth:`app.compute.ComputePool.submit_tab`), the single flight runs on the shared compute
+workers instead of the requesting thread.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from app.limits import check_controls
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.excitation import check_excitation
 from vcnode.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
@@ -60,11 +63,14 @@ class ExplorerParams:
     excitation: str = "pump"
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
+        if isinstance(self.solver, str) and self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
-        if self.samples < 0:
-            raise ValueError(f"samples must be >= 0, got {self.samples}")
-        check_excitation(self.excitation)
+        if isinstance(self.excitation, str):
+            check_excitation(self.excitation)
+        # the API's limits and strict types (app.limits): a tab may send anything over its websocket
+        checked = check_controls(dataclasses.asdict(self))
+        for name, value in checked.model_dump().items():  # as checked: 4.0 samples become 4
+            object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -87,8 +93,10 @@ class Session:
     ``log_identify(result)``, ``log_mpc(result)``, ``close()``), called from the computing thread.
     """
 
-    def __init__(self, session_id: str, predictor: Predictor, sim: PendulumSim, recorder: Any | None = None) -> None:
+    def __init__(self, session_id: str, predictor: Predictor, sim: PendulumSim, recorder: Any | None = None,
+                 submit: Callable[[Callable[[], None]], Any] | None = None) -> None:
         self.session_id = session_id
+        self._submit = submit
         self.created = time.time()
         self._predictor = predictor
         self._sim = sim
@@ -115,7 +123,10 @@ class Session:
             return self._params
 
     def update(self, **changes: Any) -> ExplorerParams:
-        """Change some controls (``g=9.0``, ``seed=3``…) and return the new parameters."""
+        """Change some controls (``g=9.0``, ``seed=3``…) and return the new parameters.
+
+        Raises ``ValueError`` (naming the control) for a value outside the API's limits or of
+        the wrong type (:mod:`app.limits`); the parameters are then unchanged."""
         with self._lock:
             self._params = dataclasses.replace(self._params, **changes)
             return self._params
@@ -136,7 +147,8 @@ class Session:
         """Ask for a computation with the current parameters; ``show(result)`` publishes it.
 
         Returns at once when another computation of this tab is running (that thread picks
-        up the newest request when done); otherwise computes here, in the caller's thread.
+        up the newest request when done); otherwise computes here, in the caller's thread,
+        or hands the computation to ``submit`` if the session has one.
         """
         with self._lock:
             if self._closed:
@@ -146,7 +158,14 @@ class Session:
             if self._busy:
                 return
             self._busy = True
-        self._drain()
+        if self._submit is None:
+            self._drain()
+            return
+        try:
+            self._submit(self._drain)
+        except RuntimeError:  # the pool is shut down: the server is stopping
+            with self._lock:
+                self._busy = False
 
     def _drain(self) -> None:
         while True:

@@ -1,15 +1,17 @@
 """Settings of the explorer server, in one typed object (env prefix ``VCNODE_``).
 
-Every field can be set from the environment (``VCNODE_PORT=8001``), from
-``vcnode-app serve`` options, or directly in tests: ``Settings(port=0, recordings=None)``.
+Every field can be set from the environment (``VCNODE_PORT=8001``,
+``VCNODE_ALLOWED_HOSTS=pc.lan,10.0.0.5``: lists are comma-separated), from ``vcnode-app
+serve`` options, or directly in tests: ``Settings(port=0, recordings=None)``.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 from pydantic import Field, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 #: repository root (``app/`` lives directly below it)
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -41,6 +43,29 @@ class Settings(BaseSettings):
     threads, so one thread each avoids oversubscribing the cores."""
     system: str = "mujoco-pendulum"
     """Simulator that plays the true system (``vcnode.systems.get_system`` name)."""
+    allowed_hosts: Annotated[list[str], NoDecode] = []
+    """Host names accepted in ``Host`` and ``Origin`` headers besides the loopback names
+    (``localhost``, ``127.0.0.1``, ``::1``) and ``host``; ``*`` accepts any (see :mod:`app.guard`)."""
+    allowed_origins: Annotated[list[str], NoDecode] = []
+    """Origins (``http://name:port``) that may drive the explorer besides its own two pages;
+    ``*`` accepts any page (see :mod:`app.guard`)."""
+    max_body_bytes: int = Field(65536, ge=1024, le=64 * 2**20)
+    """Largest request body in bytes; a larger one is answered 413 before it is read."""
+    compute_workers: int = Field(2, ge=1, le=64)
+    """Threads that compute identifications and swing-ups (API and tabs together)."""
+    compute_queue: int = Field(16, ge=0, le=10_000)
+    """API computations that may wait for a worker; when all places are taken: 503 + Retry-After."""
+    identify_timeout_s: float = Field(30.0, gt=0, le=3600)
+    """Longest an ``/api/identify`` request waits and computes before 504."""
+    mpc_timeout_s: float = Field(120.0, gt=0, le=3600)
+    """Longest an ``/api/mpc`` request waits and computes before 504 (the episode is stopped)."""
+
+    @field_validator("allowed_hosts", "allowed_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
 
     @field_validator("recordings", mode="before")
     @classmethod

@@ -57,7 +57,8 @@ def shipped_predictor(shipped_model_dir):
 @pytest.fixture(scope="session")
 def pendulum_windows(shipped_predictor):
     """8 randomised pendulums (seed 11, g 7–13, m and l 0.7–1.3, Gymnasium's starts) 10 steps
-    after their 30 pumping steps, driven by the controller without shaping:
+    after their 30 pumping steps, driven by the controller with the embedding shift, the swing
+    torque scale, the terminal energy term and the pump cap off:
     ``(model, A, B, o, z0, obs_history, u_history, obs)``, the model identified from them."""
     from vcnode.mpc.closed_loop import run_batch
     from vcnode.mpc.excitation import make_excitation
@@ -77,3 +78,87 @@ def pendulum_windows(shipped_predictor):
     ident = model.identify(xh, uh)
     A, B, o = (np.asarray(m, dtype=np.float64) for m in (ident.A_d, ident.B_d, ident.o_d))
     return model, A, B, o, np.asarray(model.encode(obs), dtype=np.float64), xh, uh, obs
+
+
+# -- hardening tests: the real ``vcnode-app serve`` on free 127.0.0.1 ports --------------------
+import subprocess  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@dataclass
+class ExplorerProcess:
+    """A running ``vcnode-app serve``: its process, base URL, viser port, recordings folder and
+    everything it printed so far (``out``, ``err``: lists of lines, filled by reader threads)."""
+
+    proc: subprocess.Popen
+    url: str
+    viser_port: int
+    recordings: Path | None
+    out: list[str] = field(default_factory=list)
+    err: list[str] = field(default_factory=list)
+
+    @property
+    def port(self) -> int:
+        return int(self.url.rsplit(":", 1)[1])
+
+    def stop(self, signum: int | None = None, timeout: float = 60) -> int:
+        """Send ``signum`` (default SIGKILL) and wait; returns the exit status."""
+        import signal
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL if signum is None else signum)
+        return self.proc.wait(timeout=timeout)
+
+
+def _drain(stream, lines: list[str]) -> None:
+    for line in stream:
+        lines.append(line)
+
+
+@pytest.fixture(scope="module")
+def start_explorer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Callable[..., ExplorerProcess]]:
+    """``start_explorer(*serve_args, env={...}, recordings=PATH | None)`` starts a server (on
+    free ports, recording to a fresh folder unless ``recordings`` is given, ``"off"`` for none)
+    and returns an :class:`ExplorerProcess` once it printed its URL; every server it started is
+    killed when the module's tests are done."""
+    from serve_process import SERVE_ENV, VCNODE_APP
+
+    started: list[ExplorerProcess] = []
+
+    def start(*args: str, env: dict[str, str] | None = None, recordings: Path | str | None = None,
+              timeout: float = 180) -> ExplorerProcess:
+        folder = None if recordings == "off" else Path(recordings or tmp_path_factory.mktemp("recordings"))
+        where = ["--no-recordings"] if folder is None else ["--recordings", str(folder)]
+        proc = subprocess.Popen([VCNODE_APP, "serve", "--port", "0", "--viser-port", "0", *where, *args],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**SERVE_ENV, **(env or {})})
+        server = ExplorerProcess(proc, "", 0, folder)
+        started.append(server)
+        assert proc.stdout is not None and proc.stderr is not None
+        threading.Thread(target=_drain, args=(proc.stderr, server.err), daemon=True).start()
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            server.out.append(line)
+            if line.startswith("vcnode explorer: http://"):
+                server.url = line.split()[2].rstrip("/")
+                server.viser_port = int(line.split("viser GUI on port ")[1].split(";")[0])
+                threading.Thread(target=_drain, args=(proc.stdout, server.out), daemon=True).start()
+                return server
+        proc.kill()
+        proc.wait(timeout=10)
+        raise AssertionError("server did not start:\n" + "".join(server.out) + "".join(server.err))
+
+    yield start
+    for server in started:
+        if server.proc.poll() is None:
+            server.proc.kill()
+            server.proc.wait(timeout=10)

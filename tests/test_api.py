@@ -20,7 +20,9 @@ from vcnode.systems.pendulum import Pendulum, pendulum_cost
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory):
-    settings = Settings(port=0, viser_port=0, recordings=tmp_path_factory.mktemp("recordings"))
+    # TestClient sends ``Host: testserver``: allowed on purpose (the explorer refuses foreign hosts)
+    settings = Settings(port=0, viser_port=0, recordings=tmp_path_factory.mktemp("recordings"),
+                        allowed_hosts=["testserver"])
     with TestClient(create_app(settings)) as c:
         yield c
 

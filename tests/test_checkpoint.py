@@ -82,7 +82,7 @@ def test_corrupt_weights_give_checkpoint_error(saved):
     assert "corrupt" in _error(path)
     # without the recorded digest the safetensors parser still rejects a truncated file
     cfg = json.loads((path / "config.json").read_text())
-    del cfg["weights_sha256"]
+    del cfg["weights_sha256"], cfg["config_sha256"]  # both digests: reach the check behind them
     (path / "config.json").write_text(json.dumps(cfg))
     (path / "weights.safetensors").write_bytes(bytes(raw[: len(raw) // 2]))
     msg = _error(path)
@@ -104,7 +104,7 @@ def test_checkpoint_of_another_architecture_gives_checkpoint_error(saved, tmp_pa
     save_checkpoint(other, make_model(latent_dim=8), NORM, CARD)
     (path / "weights.safetensors").write_bytes((other / "weights.safetensors").read_bytes())
     cfg = json.loads((path / "config.json").read_text())
-    del cfg["weights_sha256"]
+    del cfg["weights_sha256"], cfg["config_sha256"]  # both digests: reach the check behind them
     (path / "config.json").write_text(json.dumps(cfg))
     msg = _error(path)
     assert "shape mismatch" in msg and "another model or config" in msg
@@ -116,7 +116,7 @@ def test_missing_keys_and_bad_config_give_checkpoint_error(saved):
     tensors.pop("decoder.0.weight")
     save_file(tensors, str(path / "weights.safetensors"))
     cfg = json.loads((path / "config.json").read_text())
-    del cfg["weights_sha256"]
+    del cfg["weights_sha256"], cfg["config_sha256"]  # both digests: reach the check behind them
     (path / "config.json").write_text(json.dumps(cfg))
     assert "missing keys [decoder.0.weight]" in _error(path)
     cfg["model_config"]["wings"] = 2

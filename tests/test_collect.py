@@ -122,11 +122,11 @@ def test_cli_writes_a_loadable_file_and_fails_cleanly(tmp_path):
     assert r.returncode == 0, r.stderr
     assert load_dataset(out).x.shape == (2, 40, 3)
     bad = subprocess.run([*cmd[:-1], str(tmp_path / "d.npz"), "--noise", "x"], capture_output=True, text=True, cwd=REPO)
-    assert bad.returncode == 1 and "--noise" in bad.stderr and "Traceback" not in bad.stderr
+    assert bad.returncode == 2 and "--noise" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "d.npz").exists()
     for bad, needle in (("sqp_iterations", "NAME=VALUE"), ("nonsense=1", "unknown MPC setting")):
         r = subprocess.run([*cmd[:-1], str(tmp_path / "e.npz"), "--mpc", bad], capture_output=True, text=True, cwd=REPO)
-        assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "e.npz").exists()
 
 

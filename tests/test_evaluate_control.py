@@ -196,7 +196,7 @@ def test_bad_arguments_give_one_error_line(tmp_path):
         (["--model", str(SHIPPED_MODEL), "--mpc", "sqp_iterations=0"], "at least 1"),
     ]:
         proc = subprocess.run(CLI + args, capture_output=True, text=True, env=env, cwd=repo, timeout=120)
-        assert proc.returncode == 1, (args, proc.stderr)
+        assert proc.returncode == 2, (args, proc.stderr)
         assert needle in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 

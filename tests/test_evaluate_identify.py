@@ -87,7 +87,7 @@ def test_identify_cli_prints_json_with_the_documented_keys():
 ])
 def test_identify_cli_bad_arguments_fail_with_one_line(args, needle):
     r = run_cli(*args)
-    assert r.returncode == 1
+    assert r.returncode == 2
     lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], r.stderr
 

@@ -82,4 +82,4 @@ def test_cli_init_from_conflicts_fail_with_one_line(base_run, tmp_path):
         r = subprocess.run([sys.executable, "-m", "app.cli", "train", "--system", "spiral", "--data", str(other),
                             "--out", str(tmp_path / "x"), "--init-from", str(base), *extra],
                            capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-        assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr

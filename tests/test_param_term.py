@@ -157,7 +157,7 @@ def test_a_fine_tune_adds_both_parts_and_keeps_every_weight_and_prediction(pendu
 def test_cli_refuses_a_bad_param_weight_in_one_line(extra, needle, pendulum_file, tmp_path):
     r = subprocess.run([sys.executable, "-m", "app.cli", "train", "--system", "pendulum", "--data", str(pendulum_file),
                         "--out", str(tmp_path / "x"), *extra], capture_output=True, text=True, cwd=REPO)
-    assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_a_fine_tune_cannot_switch_the_window_fit_off(pendulum_file):

@@ -365,7 +365,7 @@ def test_record_cli_bad_input_prints_one_error_and_writes_nothing(tmp_path, chec
     ]
     for args, message in cases:
         done = CliRunner().invoke(cli, ["record", "--no-camera", *args])
-        assert done.exit_code == 1, (args, done.output)
+        assert done.exit_code == 2, (args, done.output)
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
         assert done.exception is None or isinstance(done.exception, SystemExit)

@@ -263,7 +263,7 @@ def test_bad_rrd_paths_fail_in_one_line_before_any_work(tmp_path, command):
         t0 = time.perf_counter()
         proc = _cli(command, "--model", str(PENDULUM), *size, "--rrd", rrd, timeout=60)
         assert time.perf_counter() - t0 < 30
-        assert proc.returncode == 1, (rrd, proc.stderr)
+        assert proc.returncode == 2, (rrd, proc.stderr)
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: --rrd") and needle in lines[0], proc.stderr
         assert "Traceback" not in proc.stderr

@@ -137,12 +137,12 @@ def test_train_cli_runs_and_writes_checkpoints(spiral_file, tmp_path):
 ])
 def test_train_cli_bad_arguments_fail_with_one_line(args, needle, tmp_path):
     r = run_cli("train", *args)
-    assert r.returncode == 1
+    assert r.returncode == 2
     lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], r.stderr
 
 
 def test_train_cli_wrong_system_for_the_data(spiral_file, tmp_path):
     r = run_cli("train", "--system", "pendulum", "--data", str(spiral_file), "--out", str(tmp_path / "o"))
-    assert r.returncode == 1 and r.stderr.startswith("error:") and "spiral" in r.stderr
+    assert r.returncode == 2 and r.stderr.startswith("error:") and "spiral" in r.stderr
     assert not (tmp_path / "o").exists()

@@ -132,7 +132,7 @@ def test_view_rejects_bad_paths_with_one_clear_error(tmp_path, name, content, me
         check_rrd(path)
     done = subprocess.run([sys.executable, "-m", "app.cli", "view", str(path)], cwd=REPO, env=_no_display_env(),
                           capture_output=True, text=True, timeout=60)
-    assert done.returncode == 1
+    assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
 

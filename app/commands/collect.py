@@ -5,8 +5,9 @@ Example: ``vcnode-app collect --model assets/models/mujoco-pendulum-vcnodeti --e
 --steps 300 --seed 30 --start mixed --noise 0,1 --out data/mujoco-pendulum-mpc.npz``, then
 fine-tune on it together with the generated files: ``vcnode-app train ... --data
 data/mujoco-pendulum-gym.npz --data data/mujoco-pendulum-mpc.npz --init-from DIR``.
-See :mod:`vcnode.mpc.collect`. Bad arguments print one ``error: ...`` line and exit 1
-without touching ``--out``.
+See :mod:`vcnode.mpc.collect`. Bad arguments (the settings, ``--out``'s folder and the
+model, all checked before any episode runs) print one ``error: --option: ...`` line and exit
+2 without touching ``--out``; a run that fails exits 1.
 """
 
 from __future__ import annotations
@@ -41,29 +42,48 @@ def register(cli: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     ) -> None:
         """Run the learned latent MPC (or the iLQR reference) with exploration noise on randomised instances and save the episodes."""
+        import math
+
+        from app.commands.errors import bad_argument, failed, option_in
         from vcnode.data.generate import DatasetError, check_writable, save_dataset
         from vcnode.mpc.collect import CollectConfig, collect_dataset
 
-        def fail(message: str) -> None:
-            typer.echo(f"error: {message}", err=True)
-            raise typer.Exit(code=1)
-
+        options = {"episodes": "--episodes", "chunk": "--workers", "workers": "--workers", "steps": "--steps",
+                   "seed": "--seed", "unknown start": "--start", "noise": "--noise", "policy": "--policy",
+                   "model": "--model", "--mpc": "--mpc", "mpc setting": "--mpc", "min_gravity_torque":
+                   "--min-gravity-torque", "parameter distribution": "--params", "system": "--system"}
         try:
             low, high = (float(v) for v in noise.split(","))
         except ValueError:
-            fail(f"--noise must be LOW,HIGH (two numbers), got {noise!r}")
+            bad_argument(f"must be LOW,HIGH (two numbers), got {noise!r}", "--noise")
+        if not (math.isfinite(low) and math.isfinite(high)):
+            bad_argument(f"must be two finite numbers, got {noise!r}", "--noise")
         try:
             settings = parse_mpc_settings(mpc)
         except ValueError as exc:
-            fail(str(exc))
+            bad_argument(str(exc), "--mpc")
         try:
             path = check_writable(out)
-            cfg = CollectConfig(model=model, policy=policy, system=system, episodes=episodes, steps=steps, seed=seed, start=start,
-                                noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque, params=params, mpc=settings,
-                                workers=workers)
+        except DatasetError as exc:
+            bad_argument(str(exc), "--out")
+        cfg = CollectConfig(model=model, policy=policy, system=system, episodes=episodes, steps=steps, seed=seed,
+                            start=start, noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque,
+                            params=params, mpc=settings, workers=workers)
+        try:
+            cfg.validate()
+        except (DatasetError, ValueError) as exc:
+            bad_argument(str(exc), option_in(str(exc), options))
+        if policy == "mpc":
+            from vcnode.models.checkpoint import CheckpointError, load_checkpoint
+
+            try:
+                load_checkpoint(model)
+            except CheckpointError as exc:
+                bad_argument(str(exc), "--model")
+        try:
             ds = collect_dataset(cfg, out=out, progress=progress)
             save_dataset(ds, path)
         except DatasetError as exc:
-            fail(str(exc))
+            failed(str(exc))
         typer.echo(f"wrote {path}: {ds.n_episodes} episodes x {ds.n_steps} steps of {ds.system}")
 

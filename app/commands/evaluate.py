@@ -4,7 +4,8 @@
 Example: ``vcnode-app evaluate identify --model assets/models/mujoco-pendulum-vcnodeti
 --episodes 1000 --seed 12345 --json [--rrd FILE]``; JSON keys in :mod:`vcnode.evaluate.identify`;
 ``--rrd`` records the RMSE tables and ``--rrd-windows`` windows (``/eval/identify`` in
-:mod:`vcnode.recording.layout`).
+:mod:`vcnode.recording.layout`). Bad arguments print one ``error: --option: ...`` line and
+exit 2 before any work; a run that fails exits 1.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def register(cli: typer.Typer) -> None:
         solvers: str = typer.Option("exact,euler,rk4,dopri5", help="Solvers to time, comma-separated."),
         latency: bool = typer.Option(True, "--latency/--no-latency", help="Time identify + 30-step predict."),
         rrd: Optional[str] = typer.Option(None, "--rrd", help="Write a Rerun recording (.rrd): RMSE tables and a few windows."),
-        rrd_windows: int = typer.Option(4, help="Windows recorded with --rrd (truth and every model's prediction)."),
+        rrd_windows: int = typer.Option(4, min=0, help="Windows recorded with --rrd (truth and every model's prediction)."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """RMSE of 30-step predictions after identifying on 30 steps, and latency per solver."""
@@ -43,15 +44,17 @@ def register(cli: typer.Typer) -> None:
         from vcnode.recording.log_eval import check_eval_path
         from vcnode.recording.session import RecordingError
 
+        from pathlib import Path
+
+        from app.commands.errors import bad_argument, option_in
+
         if rrd is not None:  # checked before any work
             try:
                 check_eval_path(rrd)
             except RecordingError as exc:
-                typer.echo(f"error: --rrd: {exc}", err=True)
-                raise typer.Exit(code=1)
-            if rrd_windows < 0:
-                typer.echo(f"error: --rrd-windows must be at least 0, got {rrd_windows}", err=True)
-                raise typer.Exit(code=1)
+                bad_argument(str(exc), "--rrd")
+        if models_dir is not None and not Path(models_dir).is_dir():
+            bad_argument(f"{models_dir}: folder not found", "--models-dir")
         names = [s.strip() for s in baselines.split(",") if s.strip()]
         select = None if names == ["all"] else ([] if names == ["none"] else names)
         try:
@@ -59,8 +62,10 @@ def register(cli: typer.Typer) -> None:
                                             [s.strip() for s in solvers.split(",") if s.strip()], latency,
                                             rrd=rrd, rrd_windows=rrd_windows)
         except (BenchmarkError, CheckpointError) as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(code=1)
+            # the benchmark checks its inputs before it runs: what it refuses is an argument
+            bad_argument(str(exc), option_in(str(exc), {"episodes": "--episodes", "seed": "--seed",
+                                                        "solver": "--solvers", "baseline": "--baselines",
+                                                        "checkpoint": "--model", "model": "--model"}))
         text = json.dumps(result, indent=2) if as_json else format_table(result)
         if result.get("rrd") and not as_json:
             text += f"\nrecording: {result['rrd']}"

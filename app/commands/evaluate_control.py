@@ -6,7 +6,9 @@ true-dynamics references (iLQR MPC, energy shaping + LQR) run on the same instan
 start sets; JSON keys are documented in :mod:`vcnode.evaluate.control`. ``--rrd FILE``
 records the first ``--rrd-episodes`` (default 50) episodes of every controller and start set
 and the summary table (entity paths in :mod:`vcnode.recording.layout`, ``/eval/control``).
-Bad arguments print one ``error: ...`` line and exit 1.
+Bad arguments (output paths and the model included, checked before any episode runs) print
+one ``error: --option: ...`` line and exit 2, and nothing is written; no folder is created.
+A run that fails exits 1.
 """
 
 from __future__ import annotations
@@ -48,28 +50,26 @@ def control(
     from vcnode.evaluate.control import CONTROLLERS, STARTS, ControlEvalConfig, evaluate_control
     from vcnode.models.checkpoint import CheckpointError
 
-    def fail(message: str) -> None:
-        typer.echo(f"error: {message}", err=True)
-        raise typer.Exit(code=1)
+    from app.commands.errors import bad_argument, check_new_file, option_in
 
-    def integer(name: str, value: str) -> int:
+    def fail(message: str) -> None:
+        bad_argument(message)
+
+    def integer(name: str, value: str, minimum: int) -> int:
         # parsed here, not by click, so a typo gets the same one-line error
         try:
-            return int(value)
+            number = int(value)
         except ValueError:
-            fail(f"--{name} must be an integer, got {value!r}")
+            bad_argument(f"--{name} must be an integer, got {value!r}")
+        if number < minimum:
+            bad_argument(f"--{name} must be at least {minimum}, got {number}")
+        return number
 
-    instances, seed = integer("instances", instances), integer("seed", seed)
-    workers, chunk = integer("workers", workers), integer("chunk", chunk)
+    instances, seed = integer("instances", instances, 1), integer("seed", seed, 0)
+    workers, chunk = integer("workers", workers, 1), integer("chunk", chunk, 1)
     names = tuple(s.strip() for s in controllers.split(",") if s.strip())
     start_sets = tuple(s.strip() for s in starts.split(",") if s.strip())
-    if instances < 1:
-        fail(f"--instances must be at least 1, got {instances}")
-    if workers < 1 or chunk < 1:
-        fail("--workers and --chunk must be at least 1")
-    rrd_episodes = integer("rrd-episodes", rrd_episodes)
-    if rrd_episodes < 0:
-        fail(f"--rrd-episodes must be at least 0, got {rrd_episodes}")
+    rrd_episodes = integer("rrd-episodes", rrd_episodes, 0)
     if rrd is not None:
         from vcnode.recording.log_eval import check_eval_path
         from vcnode.recording.session import RecordingError
@@ -77,14 +77,16 @@ def control(
         try:
             rrd = str(check_eval_path(rrd))
         except RecordingError as exc:
-            fail(f"--rrd: {exc}")
+            bad_argument(str(exc), "--rrd")
     if outcomes is not None:
         from vcnode.data.generate import DatasetError, check_writable
 
         try:
             outcomes = str(check_writable(outcomes))
         except DatasetError as exc:
-            fail(f"--outcomes: {exc}")
+            bad_argument(str(exc), "--outcomes")
+    if png is not None:
+        png = str(check_new_file(png, "--png", (".png",)))
     if not names or any(n not in CONTROLLERS for n in names):
         fail(f"--controllers must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}")
     if not start_sets or any(s not in STARTS for s in start_sets):
@@ -95,19 +97,28 @@ def control(
         fail(f"--excitation must be one of {', '.join(EXCITATIONS)}, got {excitation!r}")
     if system not in ("pendulum", "mujoco-pendulum"):
         fail(f"--system must be pendulum or mujoco-pendulum, got {system!r}")
-    if "vcnode" in names and not Path(model).is_dir():
-        fail(f"--model {model}: checkpoint directory not found")
+    if "vcnode" in names:
+        if not Path(model).is_dir():
+            bad_argument(f"{model}: checkpoint directory not found", "--model")
+        from vcnode.models.ensemble import load_predictor
+
+        try:
+            load_predictor(model)
+        except CheckpointError as exc:
+            bad_argument(str(exc), "--model")
     try:
         options = parse_mpc_settings(mpc)
     except ValueError as exc:
-        fail(str(exc))
+        bad_argument(str(exc), "--mpc")
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
                             starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes, outcomes=outcomes,
                             progress=progress, controller_options=options)
     try:
         result = evaluate_control(cfg)
     except (CheckpointError, ValueError) as exc:
-        fail(str(exc))
+        # evaluate_control checks its configuration (the --mpc names and values) before any episode
+        bad_argument(str(exc), option_in(str(exc), {"mpc setting": "--mpc", "setting": "--mpc", "model": "--model",
+                                                    "checkpoint": "--model"}))
     typer.echo(json.dumps(result, indent=2) if as_json else format_table(result))
 
 

@@ -2,7 +2,8 @@
 
 Example: ``vcnode-app generate pendulum --episodes 10000 --steps 500 --seed 0
 --actions perlin --start gym --out data/pendulum.npz``. Same arguments, same bytes.
-Bad arguments print one ``error: ...`` line and exit 1 without touching ``--out``.
+Bad arguments print one ``error: --option: ...`` line and exit 2 without touching ``--out``
+(checked, with the other arguments, before anything is simulated).
 """
 
 from __future__ import annotations
@@ -35,9 +36,11 @@ def register(cli: typer.Typer) -> None:
         from vcnode.data.generate import (DEFAULT_EPISODES, DEFAULT_STEPS, DatasetError, GenerateConfig,
                                           check_writable, generate_dataset, save_dataset)
 
-        def fail(message: str) -> None:
-            typer.echo(f"error: {message}", err=True)
-            raise typer.Exit(code=1)
+        from app.commands.errors import bad_argument, failed, option_in
+
+        options = {"episodes": "--episodes", "steps": "--steps", "seed": "--seed", "unknown action": "--actions",
+                   "action": "--actions", "parameter distribution": "--params", "nominal": "--nominal",
+                   "start": "--start", "output": "--out", "cannot write": "--out", "system": "SYSTEM"}
 
         def integer(name: str, value: Optional[str], default: int) -> int:
             # counts are parsed here, not by click, so a typo gets the same one-line error
@@ -46,26 +49,51 @@ def register(cli: typer.Typer) -> None:
             try:
                 return int(value)
             except ValueError:
-                fail(f"--{name} must be an integer, got {value!r}")
+                bad_argument(f"--{name} must be an integer, got {value!r}")
 
+        if system is None:
+            bad_argument("give a SYSTEM: pendulum, spiral, mujoco-pendulum or cartpole")
+        if out is None:
+            bad_argument("FILE.npz is required", "--out")
         try:
-            if system is None:
-                fail("give a SYSTEM: pendulum, spiral, mujoco-pendulum or cartpole")
-            if out is None:
-                fail("--out FILE.npz is required")
             path = check_writable(out)
-            defaults = {"spiral": (12_000, 400)}.get(system, (DEFAULT_EPISODES, DEFAULT_STEPS))
+        except DatasetError as exc:
+            bad_argument(str(exc), "--out")
+        defaults = {"spiral": (12_000, 400)}.get(system, (DEFAULT_EPISODES, DEFAULT_STEPS))
+        try:
             config = GenerateConfig(
                 system=system,
                 episodes=integer("episodes", episodes, defaults[0]),
                 steps=integer("steps", steps, defaults[1]),
                 seed=integer("seed", seed, 0), actions=actions, start=start, randomize=not nominal, params=params,
             )
+            config.validate()
+        except DatasetError as exc:
+            bad_argument(str(exc), option_in(str(exc), options))
+        from vcnode.systems import SYSTEM_NAMES, get_system
+
+        if system not in SYSTEM_NAMES:
+            bad_argument(f"unknown system {system!r}; choose one of {', '.join(SYSTEM_NAMES)}", "SYSTEM")
+        import numpy as np
+
+        from vcnode.data.randomize import sample_params
+
+        spec = get_system(system)
+        if start != "default":
+            try:
+                spec.initial_state(np.random.default_rng(0), 1, start)
+            except ValueError as exc:
+                bad_argument(str(exc), "--start")
+        try:
+            sample_params(spec, 0, np.random.default_rng(0), params)
+        except ValueError as exc:
+            bad_argument(str(exc), "--params")
+        try:
             ds = generate_dataset(config, progress=progress and config.episodes * config.steps >= 200_000)
             save_dataset(ds, path)
         except DatasetError as exc:
-            fail(str(exc))
+            failed(str(exc))
         except MemoryError:
-            fail(f"not enough memory for {config.episodes} x {config.steps} steps; generate fewer episodes")
+            failed(f"not enough memory for {config.episodes} x {config.steps} steps; generate fewer episodes")
         typer.echo(f"wrote {path}: {ds.system} x {ds.x.shape}, u {ds.u.shape}, params {ds.params.shape}, "
                    f"dt {ds.dt:.6g} s, seed {ds.seed}")

@@ -2,9 +2,10 @@
 
 Example: ``vcnode-app record --g 9.81 --m 1.0 --l 1.0 --seed 0 --mpc --out run.rrd``, then
 ``vcnode-app view run.rrd``. The identify-and-predict run (and with ``--mpc`` the swing-up)
-is computed first; only then is ``--out`` written, so a bad argument or a failed run prints
-one ``error: ...`` line, exits 1 and leaves any existing file alone. Nothing is sent
-anywhere: the recording goes to the file only.
+is computed first; only then is ``--out`` written. A bad argument (checked before any work,
+``--out``'s folder included) prints one ``error: --option: ...`` line and exits 2; a failed
+run exits 1; either way any existing file is left alone. Nothing is sent anywhere: the
+recording goes to the file only.
 """
 
 from __future__ import annotations
@@ -37,34 +38,42 @@ def register(cli: typer.Typer) -> None:
         g: float = typer.Option(10.0, "--g", help="Gravity in m/s²."),
         m: float = typer.Option(1.0, "--m", help="Mass of the rod in kg."),
         l: float = typer.Option(1.0, "--l", help="Length of the rod in m."),  # noqa: E741
-        seed: int = typer.Option(0, help="Seed of the start state and both Perlin torque sequences."),
+        seed: int = typer.Option(0, min=0, max=2**31 - 1, help="Seed of the start state and both Perlin torque sequences."),
         mpc: bool = typer.Option(False, "--mpc", help="Also run the MPC swing-up and record it."),
-        mpc_steps: int = typer.Option(200, min=31, help="Closed-loop steps of --mpc (the first 30 excite)."),
+        mpc_steps: int = typer.Option(200, min=31, max=400, help="Closed-loop steps of --mpc (the first 30 excite)."),
         model: Optional[Path] = typer.Option(None, help="Checkpoint folder (default: the shipped MuJoCo-pendulum model)."),
-        samples: int = typer.Option(16, min=0, help="Posterior samples for the band and the eigenvalue cloud."),
+        samples: int = typer.Option(16, min=0, max=64, help="Posterior samples for the band and the eigenvalue cloud."),
         solver: str = typer.Option("exact", help="Prediction solver: exact, rk4, euler or dopri5."),
         camera: bool = typer.Option(True, "--camera/--no-camera", help="Record MuJoCo camera images."),
         out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .rrd file (required)."),
     ) -> None:
         """Record one identify-and-predict run (and optionally MPC) into a .rrd file."""
-        from vcnode.recording.session import RecordingError, check_output_path
+        from app.commands.errors import bad_argument, failed
+        from vcnode.recording.log_eval import check_eval_path
+        from vcnode.recording.session import RecordingError
 
         def fail(message: str) -> None:
-            typer.echo(f"error: {message}", err=True)
-            raise typer.Exit(code=1)
+            failed(message)
 
         if out is None:
-            fail("--out FILE.rrd is required")
-        try:
-            path = check_output_path(out)
+            bad_argument("FILE.rrd is required", "--out")
+        try:  # a .rrd in an existing folder this process can write (probed): before any work
+            path = check_eval_path(out)
         except RecordingError as exc:
-            fail(str(exc))
+            bad_argument(str(exc), "--out")
+        from vcnode.scenario import SOLVERS
         from vcnode.systems.mujoco_pendulum import check_params
 
-        try:  # before the heavy imports: bad parameters fail fast
-            check_params([g, m, l])
-        except ValueError as exc:
-            fail(str(exc))
+        for name, value in (("--g", g), ("--m", m), ("--l", l)):
+            try:  # before the heavy imports: bad parameters fail fast
+                check_params([value if name == "--g" else 10.0, value if name == "--m" else 1.0,
+                              value if name == "--l" else 1.0])
+            except ValueError as exc:
+                bad_argument(str(exc), name)
+        if solver not in SOLVERS:
+            bad_argument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}", "--solver")
+        if model is not None and not Path(model).is_dir():
+            bad_argument(f"cannot load the model: {str(model)!r}: checkpoint directory not found", "--model")
 
         from app.settings import DEFAULT_MODEL
         from vcnode.models.checkpoint import CheckpointError, load_checkpoint
@@ -78,7 +87,7 @@ def register(cli: typer.Typer) -> None:
         try:
             loaded = load_checkpoint(model_dir)
         except CheckpointError as exc:
-            fail(f"cannot load the model: {exc}")
+            bad_argument(f"cannot load the model: {exc}", "--model")
         predictor = Predictor(loaded)
         try:
             sim = MujocoPendulumSim(mode="compatible")

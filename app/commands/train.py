@@ -6,16 +6,82 @@ checkpoint on more data with ``--init-from DIR``. ``--data`` may be given severa
 (files of the same system and episode length). Writes
 ``OUT/best/`` and ``OUT/last/`` (``weights.safetensors``, ``config.json``, ``card.json``;
 ``last/`` also holds the optimiser state; ``--keep-every N`` adds ``OUT/epoch-NNN/`` every N
-epochs). Bad arguments print one ``error: ...`` line and exit 1.
+epochs). Bad arguments print one ``error: --option: ...`` line and exit 2 before anything is
+written: ``--out``'s folder must exist and be writable (only ``OUT`` itself is created), each
+``--data`` must be a ``.npz`` dataset whose observations and actions fit ``--system``. A run
+that fails on good arguments exits 1.
 """
 
 from __future__ import annotations
 
 import shlex
 import sys
+from pathlib import Path
 from typing import List, Optional
 
 import typer
+
+#: which option a message of the training configuration is about (message word -> option)
+_OPTIONS = {"epochs": "--epochs", "steps_per_epoch": "--steps-per-epoch", "batch_size": "--batch-size",
+            "threads": "--threads", "keep_every": "--keep-every", "seed": "--seed", "lr": "--lr",
+            "minutes": "--minutes", "latent_dim": "--latent-dim", "param_weight": "--param-weight"}
+
+
+def _npz_shapes(path: Path) -> dict[str, tuple[int, ...]]:
+    """Shapes of the arrays in an ``.npz`` read from the headers only (no array is loaded);
+    ``ValueError`` if the file is not a readable ``.npz`` archive."""
+    import zipfile
+
+    import numpy as np
+
+    if not zipfile.is_zipfile(path):
+        raise ValueError("not an .npz archive (a corrupt file, or another format)")
+    shapes = {}
+    with zipfile.ZipFile(path) as archive:
+        for name in archive.namelist():
+            if not name.endswith(".npy"):
+                continue
+            with archive.open(name) as member:
+                version = np.lib.format.read_magic(member)
+                read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0)
+                shape, _, _ = read_header(member)  # the header only
+            shapes[name[:-4]] = tuple(int(n) for n in shape)
+    return shapes
+
+
+def _npz_system(path: Path) -> str:
+    """The ``system`` name stored in a dataset file ("unknown" if it has none)."""
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["system"]) if "system" in z.files else "unknown"
+    except (OSError, ValueError, KeyError):
+        return "unknown"
+
+
+def check_data(paths: list[str], system: str) -> None:
+    """Exit 2 naming ``--data`` unless every file is a ``.npz`` dataset of ``system``'s sizes."""
+    from app.commands.errors import bad_argument
+    from vcnode.systems import get_system
+
+    spec = get_system(system)
+    for item in paths:
+        path = Path(item)
+        if not path.is_file():
+            bad_argument(f"{item!r} does not exist", "--data")
+        try:
+            shapes = _npz_shapes(path)
+        except (OSError, ValueError) as exc:
+            bad_argument(f"{item!r}: {exc}", "--data")
+        missing = [k for k in ("x", "u") if k not in shapes]
+        if missing:
+            bad_argument(f"{item!r} is not a vcnode dataset (no {', '.join(missing)})", "--data")
+        x, u = shapes["x"], shapes["u"]
+        if len(x) != 3 or len(u) != 3 or x[-1] != spec.obs_dim or u[-1] != spec.action_dim:
+            bad_argument(f"{item!r} holds {_npz_system(path)} data with {x[-1]} observations and {u[-1]} "
+                         f"actions per step; {system} has {spec.obs_dim} and {spec.action_dim}", "--data")
 
 
 #: peak learning rate of a fine-tune (``--init-from``) unless ``--lr`` is given
@@ -67,16 +133,17 @@ def register(cli: typer.Typer) -> None:
         from vcnode.train.loop import TrainError, resolve_kind, train as run_training
         from vcnode.train.resume import ResumeError
 
-        def fail(message: str) -> None:
-            typer.echo(f"error: {message}", err=True)
-            raise typer.Exit(code=1)
+        from app.commands.errors import bad_argument, check_folder_writable, failed, option_in
+
+        def fail(message: str, option: str | None = None) -> None:
+            bad_argument(message, option)
 
         if system not in SYSTEM_NAMES:
-            fail(f"unknown system {system!r}; choose one of {', '.join(SYSTEM_NAMES)}")
+            fail(f"unknown system {system!r}; choose one of {', '.join(SYSTEM_NAMES)}", "--system")
         try:
             model = resolve_kind(model)
         except TrainError as exc:
-            fail(str(exc))
+            fail(str(exc), "--model")
         fields = {f.name for f in dataclasses.fields(MODEL_KINDS[model][0])}
         if latent_dim is not None and "latent_dim" not in fields:
             fail(f"model {model!r} has no latent size to set; drop --latent-dim")
@@ -103,16 +170,27 @@ def register(cli: typer.Typer) -> None:
         try:
             config.validate()
         except ValueError as exc:
-            fail(str(exc))
+            fail(str(exc), option_in(str(exc), _OPTIONS))
         if not data and not resume:
-            fail("--data FILE.npz is required (unless --resume)")
+            fail("FILE.npz is required (unless --resume)", "--data")
+        # the output and inputs, before any work: nothing is written for a bad argument
+        out_path = Path(out).expanduser()
+        if out_path.exists() and not out_path.is_dir():
+            fail(f"{out!r} is a file, not a run folder", "--out")
+        if resume and not (out_path / "last").is_dir():
+            fail(f"nothing to resume: {out!r} has no last/ checkpoint", "--out")
+        check_folder_writable(out_path if out_path.is_dir() else out_path.parent, "--out")
+        if data:
+            check_data(list(data), system)
+        if init_from is not None and not Path(init_from).is_dir():
+            fail(f"{init_from!r}: checkpoint directory not found", "--init-from")
         command = " ".join(shlex.quote(a) for a in ["vcnode-app", *sys.argv[1:]])
         try:
             extend = {k: v for k, v in (("epochs", epochs), ("minutes", minutes)) if v is not None}
             result = run_training(config, data, out, resume=resume, show_progress=progress, command=command,
                                   extend=extend)
         except (TrainError, DatasetError, ResumeError, CheckpointError, ValueError) as exc:
-            fail(str(exc))
+            failed(str(exc))
         s = result.state
         typer.echo(f"trained {s.step} steps ({result.stopped_by}), {s.elapsed_s:.0f}s; best val rmse "
                    f"{s.best_val_rmse:.5f} at epoch {s.best_epoch}; best: {result.best_dir}  last: {result.last_dir}")

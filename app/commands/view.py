@@ -4,7 +4,7 @@ With a display (``DISPLAY``/``WAYLAND_DISPLAY``) the native viewer opens; otherw
 ``--web``) the web viewer is served on 127.0.0.1 and its URL printed. Ctrl-C or SIGTERM stops
 every process it started. Analytics are off and the page may only talk to 127.0.0.1 (see
 :mod:`vcnode.recording.viewer`). A missing, foreign or non-.rrd file prints one
-``error: ...`` line and exits 1.
+``error: FILE: ...`` line and exits 2; a viewer that fails to start exits 1.
 """
 
 from __future__ import annotations
@@ -30,10 +30,14 @@ def register(cli: typer.Typer) -> None:
         from vcnode.recording.viewer import ViewerError, check_rrd
         from vcnode.recording.viewer import view as run_viewer
 
+        from app.commands.errors import bad_argument, failed
+
         try:
             check_rrd(file)
+        except ViewerError as exc:
+            bad_argument(str(exc), "FILE")
+        try:
             run_viewer(file, web=web, port=port or None, web_port=web_port or None,
                        echo=lambda line: typer.echo(line))
         except ViewerError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(code=1)
+            failed(str(exc))

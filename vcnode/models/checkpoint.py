@@ -4,21 +4,32 @@ Layout of a checkpoint directory:
 
 - ``weights.safetensors``: the model's ``state_dict`` (``safetensors.torch``), float tensors only.
 - ``config.json``: ``{"format": "vcnode-checkpoint", "format_version": 1, "model_kind": ...,
-  "model_config": {...}, "normalizer": {...}, "system": ..., "dt": ..., "weights_sha256": ...}``. ``model_config`` is the
-  model's config dataclass (it rebuilds the architecture); ``normalizer`` is
-  ``{"x": MinMaxNormalizer.to_dict(), "u": MinMaxNormalizer.to_dict()}`` for observations and
-  actions (``"u"`` may be omitted when ``action_dim`` is 0).
+  "model_config": {...}, "normalizer": {...}, "system": ..., "dt": ..., "weights_sha256": ...,
+  "config_sha256": ...}``. ``model_config`` is the model's config dataclass (it rebuilds the
+  architecture); ``normalizer`` is ``{"x": MinMaxNormalizer.to_dict(), "u": MinMaxNormalizer.to_dict()}``
+  for observations and actions (``"u"`` may be omitted when ``action_dim`` is 0).
+  ``weights_sha256`` is the SHA-256 of the weights file; ``config_sha256`` the SHA-256 of the
+  canonical JSON of every other key (:func:`config_digest`), so it covers the weights too.
+  Checkpoints written before ``config_sha256`` existed load on the weights digest alone;
+  :func:`migrate_checkpoint` adds it.
 - ``card.json``: a free-form model card (commands, data config, seed, training time, metrics).
 
 ``load_checkpoint`` raises ``CheckpointError`` (one readable message, no library traceback) for
-missing files, corrupt JSON or weights, unknown kinds or versions, and weights that do not fit
-the architecture (missing/unexpected keys, shape mismatches).
+missing files, corrupt JSON or weights, unknown kinds or versions, weights that do not fit
+the architecture (missing/unexpected keys, shape mismatches), a digest that does not match,
+and any ``config.json`` that does not describe a model completely: every number finite, ``dt``
+positive and equal to the model's and its system's, sizes whole numbers within
+:data:`MAX_SIZE`, the system (if named) one of ``vcnode.systems`` with the model's observation
+and action sizes. JSON files nest at most :data:`MAX_JSON_DEPTH` levels and are at most
+:data:`MAX_JSON_BYTES` long.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +49,13 @@ FORMAT_VERSION = 1
 WEIGHTS = "weights.safetensors"
 CONFIG = "config.json"
 CARD = "card.json"
+#: JSON files of a checkpoint nest at most this deep and are at most this long (bytes)
+MAX_JSON_DEPTH = 32
+MAX_JSON_BYTES = 16 * 2**20
+#: largest size (width, depth, length) a model_config may ask for: a crafted one cannot make
+#: the loader allocate gigabytes before the weights are compared
+MAX_SIZE = 4096
+_DIGEST_KEYS = ("config_sha256",)
 
 
 class CheckpointError(Exception):
@@ -134,6 +152,7 @@ def save_checkpoint(
     tmp_weights = directory / (WEIGHTS + ".tmp")
     save_file(tensors, str(tmp_weights), metadata={"format": FORMAT, "model_kind": kind})
     config["weights_sha256"] = _sha256(tmp_weights)
+    config["config_sha256"] = config_digest(config)
     os.replace(tmp_weights, directory / WEIGHTS)
     _write_text(directory / CONFIG, json.dumps(config, indent=2, allow_nan=False))
     _write_text(directory / CARD, card_text)
@@ -150,16 +169,159 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def config_digest(config: dict[str, Any]) -> str:
+    """SHA-256 of ``config`` without its ``config_sha256``, as canonical JSON (sorted keys, no
+    spaces, ASCII); it includes ``weights_sha256`` and so covers the weights."""
+    body = {k: v for k, v in config.items() if k not in _DIGEST_KEYS}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+def _depth(value: Any) -> int:
+    """How deep ``value`` nests (a scalar: 0, ``[1]``: 1), without recursion."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict):
+            item = list(item.values())
+        if isinstance(item, list):
+            deepest = max(deepest, depth + 1)
+            if depth + 1 > MAX_JSON_DEPTH:
+                return depth + 1
+            stack.extend((child, depth + 1) for child in item if isinstance(child, (list, dict)))
+    return deepest
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a finite number")
+
+
+def _read_json(path: Path, finite: bool = False) -> dict[str, Any]:
+    """A JSON object from ``path``; bounded in size and depth; ``finite``: NaN/Infinity refused."""
     if not path.is_file():
         raise CheckpointError(f"{path}: file missing")
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        size = path.stat().st_size
+        if size > MAX_JSON_BYTES:
+            raise CheckpointError(f"{path}: {size} bytes, more than the {MAX_JSON_BYTES} a checkpoint file may have")
+        text = path.read_text()
+        data = json.loads(text, parse_constant=_refuse_constant) if finite else json.loads(text)
+    except RecursionError:
+        raise CheckpointError(f"{path}: JSON nested deeper than {MAX_JSON_DEPTH} levels") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
         raise CheckpointError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    if _depth(data) > MAX_JSON_DEPTH:
+        raise CheckpointError(f"{path}: JSON nested deeper than {MAX_JSON_DEPTH} levels")
     return data
+
+
+def _non_finite(value: Any, where: str = "") -> str | None:
+    """The path of the first non-finite number (or huge integer) in ``value``, if any."""
+    stack = [(value, where)]
+    while stack:
+        item, at = stack.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            return at or "value"
+        if isinstance(item, int) and not isinstance(item, bool) and abs(item) > 2**53:
+            return at or "value"
+        if isinstance(item, dict):
+            stack.extend((v, f"{at}.{k}" if at else str(k)) for k, v in item.items())
+        elif isinstance(item, list):
+            stack.extend((v, f"{at}[{i}]") for i, v in enumerate(item))
+    return None
+
+
+def _q(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a crafted file may hold megabytes)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def validate_config(config: dict[str, Any], where: str = CONFIG) -> None:
+    """Check a ``config.json`` completely (see the module docstring); ``CheckpointError`` naming
+    the key otherwise. The weights are checked against the rebuilt model by :func:`load_checkpoint`."""
+    def bad(message: str) -> CheckpointError:
+        return CheckpointError(f"{where}: {message}")
+
+    if config.get("format") != FORMAT:
+        raise bad(f"not a vcnode checkpoint (format={_q(config.get('format'))})")
+    if config.get("format_version") != FORMAT_VERSION:
+        raise bad(f"format_version {_q(config.get('format_version'))} unsupported (expected {FORMAT_VERSION})")
+    for key in ("model_kind", "model_config", "normalizer", "dt"):
+        if key not in config:
+            raise bad(f"missing key {key!r}")
+    kind = config["model_kind"]
+    if not isinstance(kind, str) or kind not in MODEL_KINDS:
+        raise bad(f"unknown model kind {_q(kind)} (known: {sorted(MODEL_KINDS)})")
+    if not isinstance(config["model_config"], dict) or not isinstance(config["normalizer"], dict):
+        raise bad("model_config and normalizer must be JSON objects")
+    at = _non_finite(config)
+    if at is not None:
+        raise bad(f"{at} must be a finite number")
+    dt = config["dt"]
+    if not _number(dt) or dt <= 0:
+        raise bad(f"dt must be a positive number of seconds, got {_q(dt)}")
+    for name in ("weights_sha256", "config_sha256"):
+        value = config.get(name)
+        if value is not None and not (isinstance(value, str) and len(value) == 64):
+            raise bad(f"{name} must be a SHA-256 hex digest")
+    if config.get("config_sha256") is not None and config.get("weights_sha256") is None:
+        raise bad("config_sha256 is given but weights_sha256 is missing")
+    model_config = config["model_config"]
+    config_cls, _ = MODEL_KINDS[kind]
+    for f in dataclasses.fields(config_cls):
+        if f.name not in model_config:
+            continue
+        value = model_config[f.name]
+        kind_name = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        if kind_name == "int":
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SIZE:
+                raise bad(f"model_config.{f.name} must be a whole number in 0–{MAX_SIZE}, got {_q(value)}")
+        elif kind_name == "float" and not _number(value):
+            raise bad(f"model_config.{f.name} must be a finite number, got {_q(value)}")
+        elif kind_name == "bool" and not isinstance(value, bool):
+            raise bad(f"model_config.{f.name} must be true or false, got {_q(value)}")
+    for name in ("obs_dim", "latent_dim", "embed_dim", "hidden", "lstm_hidden", "context_len", "horizon"):
+        value = model_config.get(name)
+        if isinstance(value, int) and value < 1:
+            raise bad(f"model_config.{name} must be at least 1, got {value}")
+    model_dt = model_config.get("dt")
+    if model_dt is not None and (not _number(model_dt) or abs(float(model_dt) - float(dt)) > 1e-9 * max(1.0, dt)):
+        raise bad(f"dt {dt} differs from model_config.dt {_q(model_dt)}")
+    system = config.get("system")
+    if system is not None:
+        from vcnode.systems import SYSTEM_NAMES, get_system
+
+        if not isinstance(system, str) or system not in SYSTEM_NAMES:
+            raise bad(f"unknown system {_q(system)} (known: {', '.join(SYSTEM_NAMES)})")
+        spec = get_system(system)
+        sizes = (model_config.get("obs_dim"), model_config.get("action_dim"))
+        if sizes != (spec.obs_dim, spec.action_dim):
+            raise bad(f"system {system!r} has {spec.obs_dim} observations and {spec.action_dim} actions; "
+                      f"the model has {sizes[0]} and {sizes[1]}")
+        if abs(float(spec.dt) - float(dt)) > 1e-9 * max(1.0, dt):
+            raise bad(f"system {system!r} steps dt = {spec.dt:g} s; the checkpoint says {dt:g} s")
+
+
+def migrate_checkpoint(directory: str | Path) -> bool:
+    """Add ``config_sha256`` to a checkpoint written without it (after loading it fully, so
+    only a valid checkpoint is re-hashed); True if ``config.json`` was rewritten."""
+    directory = Path(directory)
+    load_checkpoint(directory)
+    config = _read_json(directory / CONFIG, finite=True)
+    if config.get("config_sha256") is not None:
+        return False
+    if config.get("weights_sha256") is None:
+        config["weights_sha256"] = _sha256(directory / WEIGHTS)
+    config["config_sha256"] = config_digest(config)
+    _write_text(directory / CONFIG, json.dumps(config, indent=2, allow_nan=False))
+    return True
 
 
 def load_checkpoint(directory: str | Path) -> Loaded:
@@ -167,24 +329,25 @@ def load_checkpoint(directory: str | Path) -> Loaded:
     directory = Path(directory)
     if not directory.is_dir():
         raise CheckpointError(f"{directory}: checkpoint directory not found")
-    config = _read_json(directory / CONFIG)
+    config = _read_json(directory / CONFIG, finite=True)
     card = _read_json(directory / CARD)
-    if config.get("format") != FORMAT:
-        raise CheckpointError(f"{directory / CONFIG}: not a vcnode checkpoint (format={config.get('format')!r})")
-    if config.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(
-            f"{directory / CONFIG}: format_version {config.get('format_version')!r} unsupported (expected {FORMAT_VERSION})"
-        )
-    for key in ("model_kind", "model_config", "normalizer", "dt"):
-        if key not in config:
-            raise CheckpointError(f"{directory / CONFIG}: missing key {key!r}")
+    recorded = config.get("config_sha256")
+    if recorded is not None:
+        try:
+            actual = config_digest(config)
+        except (TypeError, ValueError):
+            actual = None
+        if actual != recorded:
+            raise CheckpointError(f"{directory / CONFIG}: changed after it was written "
+                                  "(config_sha256 differs from the content)")
+    validate_config(config, str(directory / CONFIG))
+    if (directory / "embedding_calibration.json").is_file():
+        _read_json(directory / "embedding_calibration.json")  # bounded size and depth before it is parsed for use
     kind = config["model_kind"]
-    if kind not in MODEL_KINDS:
-        raise CheckpointError(f"{directory / CONFIG}: unknown model kind {kind!r} (known: {sorted(MODEL_KINDS)})")
     config_cls, model_cls = MODEL_KINDS[kind]
     try:
         model = model_cls(config_cls.from_dict(config["model_config"]))
-    except (TypeError, ValueError, RuntimeError) as exc:
+    except (TypeError, ValueError, RuntimeError, MemoryError) as exc:
         raise CheckpointError(f"{directory / CONFIG}: bad model_config for {kind!r}: {exc}") from None
 
     weights_path = directory / WEIGHTS

@@ -6,6 +6,13 @@
 
 A server that records a whole browser session (several runs) uses :class:`SessionRecording`,
 which places run k of each kind at its own stretch of the timeline and is thread-safe.
+While it is open, a marker ``.<name>.rrd.open`` (holding the writer's process id) sits
+beside the file; :meth:`SessionRecording.close` writes the footer, removes the marker and
+releases the stream's threads. A process killed with SIGKILL leaves the marker: the file
+then lacks its footer (``rerun rrd verify`` fails) but holds everything flushed, which the
+stream does about every 0.2 s, and every run is flushed when it is logged.
+:func:`unfinished_recordings` finds such files and :func:`repair_recording` rewrites one
+with ``rerun rrd merge`` into a file that verifies, keeping its data and modification time.
 
 Each call makes its own :class:`rerun.RecordingStream` (never the global one) with its own
 recording id and a file sink, so any number of sessions can record side by side in one
@@ -17,6 +24,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import tempfile
 import threading
 import uuid
 from collections.abc import Iterator, Mapping
@@ -31,6 +41,12 @@ from vcnode.recording.log import log_identify_run, log_mpc_run, log_scene_setup
 
 #: keys of ``run_info`` that must be finite numbers: gravity (m/s²), mass (kg), length (m)
 REQUIRED_PARAMS = ("g", "m", "l")
+
+#: held around every Rerun call of this module: rerun-sdk 0.41's sweep of released streams
+#: (:func:`_release_stream_threads`) deadlocks when another thread opens, logs to or closes a
+#: stream at the same time (measured: 8 threads opening and closing recordings hang for good
+#: without it, finish in 1.4 s with it)
+_RERUN = threading.RLock()
 
 
 class RecordingError(ValueError):
@@ -84,11 +100,16 @@ def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise RecordingError(f"run_info needs a finite number {name!r} (g in m/s², m in kg, l in m), got {value!r}")
     recording_id = recording_id or uuid.uuid4().hex
+    with _RERUN:
+        return _open_stream(path, app_id, run_info, recording_id)
+
+
+def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], recording_id: str) -> rr.RecordingStream:
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     rec.set_log_tick_enabled(False)
     rec.set_log_time_enabled(False)
     try:
-        rec.save(path, default_blueprint=build_blueprint())
+        _save_with_blueprint(rec, path, app_id)
     except Exception as exc:  # e.g. permission denied
         raise RecordingError(f"cannot write {str(path)!r}: {exc}") from exc
     values = _scalar_values(run_info)
@@ -101,11 +122,38 @@ def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object]
     return rec
 
 
+def _save_with_blueprint(rec: rr.RecordingStream, path: Path, app_id: str) -> None:
+    """``rec.save(path, default_blueprint=build_blueprint())`` without its leak: in rerun-sdk
+    0.41 that call builds a blueprint stream that is never released (a batcher and a stream
+    thread per file, for good). Here the blueprint stream is built the same way, handed to the
+    file sink and then disconnected, so it goes with its threads. Falls back to ``save`` if
+    the SDK's internals differ."""
+    from rerun import bindings
+    from rerun.recording_stream import RecordingStream
+
+    try:
+        stream = RecordingStream._from_native(bindings.new_blueprint(
+            application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
+        stream.set_time("blueprint", sequence=0)
+        build_blueprint().to_blueprint()._log_to_stream(stream)
+        memory = stream.memory_recording()
+    except (AttributeError, TypeError):  # another rerun-sdk: its own way
+        rec.save(path, default_blueprint=build_blueprint())
+        return
+    try:
+        bindings.save(path=str(path), default_blueprint=memory.storage, recording=rec.to_native(), write_footer=True)
+    finally:
+        stream.disconnect()
+        del stream, memory
+        _release_stream_threads()
+
+
 def close_recording(rec: rr.RecordingStream, timeout_s: float = 10.0) -> None:
     """Flush everything logged so far into the file and close it (footer written); safe to
     call twice and from a signal handler's ``finally``."""
-    rec.flush(timeout_sec=timeout_s)
-    rec.disconnect()
+    with _RERUN:
+        rec.flush(timeout_sec=timeout_s)
+        rec.disconnect()
 
 
 @contextmanager
@@ -120,6 +168,91 @@ def recording(path: str | Path, app_id: str, run_info: Mapping[str, object]) -> 
 
 #: runs recorded in one session start at multiples of this many steps on their timeline
 RUN_STRIDE = 100
+#: suffix of the marker beside an open session recording (``.<name>.rrd.open``)
+OPEN_MARKER = ".open"
+
+
+def open_marker(path: str | Path) -> Path:
+    """The marker that says ``path`` is still being written: ``.<name>.open`` beside it."""
+    path = Path(path)
+    return path.with_name(f".{path.name}{OPEN_MARKER}")
+
+
+def _release_stream_threads() -> None:
+    """Let Rerun drop the native streams no Python object refers to any more: each keeps a
+    batcher and a ``RecordingStream`` thread until this sweep (rerun-sdk 0.41)."""
+    from rerun import bindings
+
+    cleanup = getattr(bindings, "flush_and_cleanup_orphaned_recordings", None)
+    if cleanup is not None:
+        with _RERUN:
+            cleanup()
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process opens its own recordings only after it has repaired
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def unfinished_recordings(folder: str | Path) -> list[Path]:
+    """The ``.rrd`` files in ``folder`` whose writer died before closing them (their marker is
+    still there and its process is gone). A marker whose ``.rrd`` is missing is removed."""
+    out = []
+    for marker in sorted(Path(folder).glob(f".*.rrd{OPEN_MARKER}")):
+        path = marker.with_name(marker.name[1:-len(OPEN_MARKER)])
+        try:
+            pid = int(marker.read_text().strip() or 0)
+        except (OSError, ValueError):
+            pid = 0
+        if pid and _pid_alive(pid):
+            continue  # another live process is writing it
+        if path.is_file() and not path.is_symlink():
+            out.append(path)
+        else:
+            marker.unlink(missing_ok=True)
+    return out
+
+
+def _rerun(args: list[str], home: str, timeout_s: float) -> subprocess.CompletedProcess:
+    from vcnode.recording.viewer import private_env, rerun_binary
+
+    return subprocess.run([str(rerun_binary()), *args], env=private_env(home), capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+def repair_recording(path: str | Path, timeout_s: float = 120.0) -> Path:
+    """Rewrite an unfinished ``.rrd`` (no footer: its writer was killed) into one that passes
+    ``rerun rrd verify``, in place, with the same modification time; removes its marker.
+    Everything the file holds is kept (``rerun rrd merge --continue-on-error``). Raises
+    :class:`RecordingError` if the file cannot be read or the result does not verify (the
+    original is then left as it was)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.repair.rrd")
+    stat = path.stat()
+    try:
+        with tempfile.TemporaryDirectory(prefix="vcnode-rerun-") as home:
+            merged = _rerun(["rrd", "merge", "--continue-on-error", str(path), "-o", str(tmp)], home, timeout_s)
+            if merged.returncode != 0 or not tmp.is_file():
+                raise RecordingError(f"cannot read {path.name}: {(merged.stderr or merged.stdout).strip()[-300:]}")
+            verified = _rerun(["rrd", "verify", str(tmp)], home, timeout_s)
+            if verified.returncode != 0:
+                raise RecordingError(f"the repaired {path.name} does not verify: "
+                                     f"{(verified.stderr or verified.stdout).strip()[-300:]}")
+        os.utime(tmp, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+        os.replace(tmp, path)
+    except subprocess.TimeoutExpired:
+        raise RecordingError(f"repairing {path.name} took longer than {timeout_s:g} s") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    open_marker(path).unlink(missing_ok=True)
+    return path
 
 
 def _next_start(start: int, length: int) -> int:
@@ -139,7 +272,16 @@ class SessionRecording:
 
     def __init__(self, path: str | Path, app_id: str, run_info: Mapping[str, object]) -> None:
         self.path = check_output_path(path)
-        self.rec = open_recording(self.path, app_id, run_info)
+        self.marker = open_marker(self.path)
+        try:
+            self.marker.write_text(str(os.getpid()))
+        except OSError as exc:
+            raise RecordingError(f"cannot write {str(self.marker)!r}: {exc}") from exc
+        try:
+            self.rec: rr.RecordingStream | None = open_recording(self.path, app_id, run_info)
+        except BaseException:
+            self.marker.unlink(missing_ok=True)
+            raise
         self._lock = threading.Lock()
         self._next_step = 0
         self._next_mpc_step = 0
@@ -147,30 +289,42 @@ class SessionRecording:
 
     def log_identify(self, result, frames=None) -> int | None:
         """Log a :class:`vcnode.scenario.IdentifyResult`; returns its ``t0`` (None if closed)."""
-        with self._lock:
+        with self._lock, _RERUN:
             if self.closed:
                 return None
             t0 = self._next_step
             log_identify_run(self.rec, result, t0=t0, frames=frames)
+            self.rec.flush(timeout_sec=0.0)  # on its way to the file now, not at the next batch
             self._next_step = _next_start(t0, len(result.window_state) + 1 + len(result.truth_state))
             return t0
 
     def log_mpc(self, result) -> int | None:
         """Log a :class:`vcnode.scenario.MPCResult`; returns its ``m0`` (None if closed)."""
-        with self._lock:
+        with self._lock, _RERUN:
             if self.closed:
                 return None
             m0 = self._next_mpc_step
             log_mpc_run(self.rec, result, m0=m0)
+            self.rec.flush(timeout_sec=0.0)
             self._next_mpc_step = _next_start(m0, len(result.states))
             return m0
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Flush and close the file (safe to call more than once, from any thread)."""
+        """Flush and close the file (footer written), remove its marker and release the
+        stream's threads (safe to call more than once, from any thread)."""
         with self._lock:
-            if not self.closed:
-                self.closed = True
-                close_recording(self.rec, timeout_s)
+            if self.closed:
+                return
+            self.closed = True
+            rec, self.rec = self.rec, None
+            with _RERUN:
+                try:
+                    if rec is not None:
+                        close_recording(rec, timeout_s)
+                finally:
+                    del rec  # the stream's __del__ calls into Rerun too: under the lock
+                    self.marker.unlink(missing_ok=True)
+        _release_stream_threads()
 
     def __enter__(self) -> SessionRecording:
         return self
