@@ -2,7 +2,7 @@
 
 Routes only translate: they validate the body (pydantic, the types of :mod:`app.limits`; a
 bad body is answered 422 by the handler in :mod:`app.main`, with a message naming the
-field), call :mod:`vcnode.scenario` and convert the result (:mod:`app.schemas`). Compute runs
+field), call :mod:`app.scenario` and convert the result (:mod:`app.schemas`). Compute runs
 on the bounded pool of :mod:`app.compute`, never on the event loop: ``/api/health`` and the
 page answer at once while it works. Each request borrows its own simulator; the JSON of the
 result is made on the worker too. A full queue is answered 503 with ``Retry-After``, a
@@ -34,7 +34,7 @@ from app.schemas import (
     identify_response,
     mpc_response,
 )
-from vcnode.scenario import run_identify, run_mpc
+from app.scenario import run_identify, run_mpc
 
 router = APIRouter(prefix="/api", tags=["explorer"])
 files = APIRouter(tags=["recordings"])

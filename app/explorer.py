@@ -37,7 +37,7 @@ from vcnode.recording.session import SessionRecording
 from app.limits import MAX_SAMPLES, MAX_SEED, PARAM_LIMITS, TRAINING_LIMITS
 from app.session import Cancelled, Session
 from vcnode.mpc.excitation import EXCITATIONS
-from vcnode.scenario import SOLVERS, WINDOW, IdentifyResult, MPCResult
+from app.scenario import SOLVERS, WINDOW, IdentifyResult, MPCResult
 
 INTRO = """**Few-shot system identification.** A pendulum (a rod of mass *m*, length *l*, under
 gravity *g*) is driven by random torques for 30 steps (1.5 s). From those 30 observations

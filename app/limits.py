@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
-from vcnode.scenario import NOMINAL, SOLVERS, TRAINING_RANGE
+from app.scenario import NOMINAL, SOLVERS, TRAINING_RANGE
 
 #: how far the explorer lets each parameter go: 0.2–2 × nominal (g m/s², m kg, l m)
 EXPLORER_RANGE = (0.2, 2.0)

@@ -157,7 +157,7 @@ def create_app(
         from app.recorder import repair_unfinished
         from vcnode.models.checkpoint import load_checkpoint
         from vcnode.models.predictor import Predictor
-        from vcnode.scenario import run_identify
+        from app.scenario import run_identify
 
         import torch
 

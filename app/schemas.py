@@ -28,7 +28,7 @@ from app.limits import (  # noqa: F401  (re-exported: the names the app used bef
     Seed,
     Solver,
 )
-from vcnode.scenario import IdentifyResult, MPCResult
+from app.scenario import IdentifyResult, MPCResult
 
 
 class PendulumParams(BaseModel):
@@ -144,7 +144,7 @@ class IdentifyResponse(BaseModel):
 
 FREQUENCY_DEFINITION = (
     "|arg λ*|/dt for the oscillatory eigenvalue λ* of A_d whose mode has the largest RMS (cos θ, sin θ) "
-    "displacement over the encoded inference window (see vcnode.scenario.dominant_frequency)"
+    "displacement over the encoded inference window (see app.scenario.dominant_frequency)"
 )
 
 

@@ -43,7 +43,7 @@ import numpy as np
 from app.limits import check_controls
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.excitation import check_excitation
-from vcnode.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
+from app.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
 
 JobKind = Literal["identify", "mpc"]
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from vcnode.scenario import HORIZON, WINDOW, IdentifyResult, MPCResult
+from app.scenario import HORIZON, WINDOW, IdentifyResult, MPCResult
 
 # Colours (CSS) shared by plots and scene.
 WINDOW_CSS = "#5a82c8"

@@ -42,7 +42,7 @@ from app.main import make_sim  # noqa: E402
 from app.settings import DEFAULT_MODEL  # noqa: E402
 from vcnode.models.checkpoint import load_checkpoint  # noqa: E402
 from vcnode.models.predictor import Predictor  # noqa: E402
-from vcnode.scenario import excitation, observe, run_identify, simulate  # noqa: E402
+from app.scenario import excitation, observe, run_identify, simulate  # noqa: E402
 
 
 def _free_port() -> int:

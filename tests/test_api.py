@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from app.main import create_app
 from app.settings import Settings
-from vcnode.scenario import WINDOW, excitation
+from app.scenario import WINDOW, excitation
 from vcnode.systems.pendulum import Pendulum, pendulum_cost
 
 

@@ -218,7 +218,7 @@ def test_the_shift_is_a_checked_setting_and_the_calibration_measured_the_same_aw
 @pytest.mark.closed_loop
 def test_the_explorer_runs_a_calibrated_model_with_the_shift_and_an_uncalibrated_one_without(
         tmp_path, shipped_model_dir, shipped_predictor):
-    from vcnode.scenario import MPC_HORIZON, run_mpc
+    from app.scenario import MPC_HORIZON, run_mpc
     from vcnode.systems.mujoco_pendulum import MujocoPendulumSim
 
     bare = tmp_path / "bare"

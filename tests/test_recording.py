@@ -28,7 +28,7 @@ from vcnode.recording import layout as L
 from vcnode.recording import log as rlog
 from vcnode.recording.session import RecordingError, close_recording, open_recording
 from vcnode.recording.viewer import private_env, rerun_binary
-from vcnode.scenario import run_identify, run_mpc
+from app.scenario import run_identify, run_mpc
 from vcnode.systems.mujoco_pendulum import MujocoPendulumSim
 
 torch.set_num_threads(1)

@@ -61,7 +61,7 @@ def register(cli: typer.Typer) -> None:
             path = check_eval_path(out)
         except RecordingError as exc:
             bad_argument(str(exc), "--out")
-        from vcnode.scenario import SOLVERS
+        from app.scenario import SOLVERS
         from vcnode.systems.mujoco_pendulum import check_params
 
         for name, value in (("--g", g), ("--m", m), ("--l", l)):
@@ -80,7 +80,7 @@ def register(cli: typer.Typer) -> None:
         from vcnode.models.predictor import Predictor
         from vcnode.recording.log import log_identify_run
         from vcnode.recording.session import close_recording, open_recording
-        from vcnode.scenario import run_identify
+        from app.scenario import run_identify
         from vcnode.systems.mujoco_pendulum import MujocoPendulumSim
 
         model_dir = Path(model) if model is not None else DEFAULT_MODEL
@@ -94,7 +94,7 @@ def register(cli: typer.Typer) -> None:
             result = run_identify(predictor, sim, g, m, l, seed=seed, solver=solver, samples=samples)
             mpc_result = None
             if mpc:
-                from vcnode.scenario import run_mpc
+                from app.scenario import run_mpc
 
                 mpc_result = run_mpc(predictor, sim, g, m, l, seed=seed, steps=mpc_steps)
         except ValueError as exc:

@@ -333,10 +333,10 @@ def log_mpc_summary(rec: rr.RecordingStream, *, success: bool, total_cost: float
     rec.log(L.MPC_SUMMARY, rr.AnyValues(**values))
 
 
-# -- whole runs (the fields of vcnode.scenario's result dataclasses) ------------------------
+# -- whole runs (the fields of app.scenario's result dataclasses) ------------------------
 def log_identify_run(rec: rr.RecordingStream, result, t0: int = 0, frames=None) -> None:
     """Everything of one identify-and-predict run from the fields of
-    :class:`vcnode.scenario.IdentifyResult` (read by name, nothing recomputed but the unwrap
+    :class:`app.scenario.IdentifyResult` (read by name, nothing recomputed but the unwrap
     of predicted angles): window, x0, future controls, truth, prediction mean and samples,
     both 3D rods, eigenvalues, parameters, frequencies and timings, at steps ``t0 .. t0+60``.
     ``frames`` (61, height, width, 3) uint8, optional: camera images of the true states."""
@@ -368,7 +368,7 @@ def log_identify_run(rec: rr.RecordingStream, result, t0: int = 0, frames=None) 
 
 
 def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
-    """Everything of one closed loop from the fields of :class:`vcnode.scenario.MPCResult`:
+    """Everything of one closed loop from the fields of :class:`app.scenario.MPCResult`:
     states, torques, costs, the rod, every plan (excitation steps have none) and the outcome,
     at closed-loop steps ``m0 .. m0+T``."""
     states = np.asarray(result.states, dtype=np.float64)

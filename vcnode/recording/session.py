@@ -288,7 +288,7 @@ class SessionRecording:
         self.closed = False
 
     def log_identify(self, result, frames=None) -> int | None:
-        """Log a :class:`vcnode.scenario.IdentifyResult`; returns its ``t0`` (None if closed)."""
+        """Log a :class:`app.scenario.IdentifyResult`; returns its ``t0`` (None if closed)."""
         with self._lock, _RERUN:
             if self.closed:
                 return None
@@ -299,7 +299,7 @@ class SessionRecording:
             return t0
 
     def log_mpc(self, result) -> int | None:
-        """Log a :class:`vcnode.scenario.MPCResult`; returns its ``m0`` (None if closed)."""
+        """Log a :class:`app.scenario.MPCResult`; returns its ``m0`` (None if closed)."""
         with self._lock, _RERUN:
             if self.closed:
                 return None

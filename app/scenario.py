@@ -1,4 +1,4 @@
-"""The explorer's two scenarios as plain library calls: identify-and-predict, and MPC swing-up.
+"""The explorer's two scenarios as plain calls: identify-and-predict, and MPC swing-up.
 
 Used by the server (``app/``), ``vcnode-app record`` and notebooks alike; nothing here knows
 about FastAPI or viser. Units: angles in rad, angular speed in rad/s, torque in N·m, time
