@@ -17,6 +17,8 @@ from app.settings import Settings
 from app.scenario import WINDOW, excitation
 from vcnode.systems.pendulum import Pendulum, pendulum_cost
 
+pytestmark = pytest.mark.server
+
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory):

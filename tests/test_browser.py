@@ -24,6 +24,8 @@ from PIL import Image
 from playwright.sync_api import sync_playwright
 from serve_process import get_json, start_serve, wait_for
 
+pytestmark = pytest.mark.browser
+
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run"]
 @pytest.fixture(scope="module")

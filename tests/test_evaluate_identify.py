@@ -18,6 +18,8 @@ from vcnode.evaluate.identify import run_identify_benchmark
 from vcnode.models.checkpoint import load_checkpoint
 from vcnode.models.predictor import Predictor
 
+pytestmark = pytest.mark.cli
+
 REPO = Path(__file__).resolve().parents[1]
 SPIRAL = REPO / "assets" / "models" / "spiral-vcnodeti"
 TOP_KEYS = {"model", "kind", "system", "episodes", "seed", "context", "horizon", "features", "measure", "data",

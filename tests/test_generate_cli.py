@@ -11,6 +11,8 @@ import pytest
 
 from vcnode.data.generate import load_dataset
 
+pytestmark = pytest.mark.cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

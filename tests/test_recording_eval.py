@@ -20,6 +20,8 @@ from rerun.chunk import RrdReader
 from vcnode.recording import layout as L
 from vcnode.recording.viewer import private_env, rerun_binary
 
+pytestmark = pytest.mark.cli
+
 REPO = Path(__file__).resolve().parents[1]
 PENDULUM = REPO / "assets" / "models" / "mujoco-pendulum-vcnodeti"
 SPIRAL = REPO / "assets" / "models" / "spiral-vcnodeti"

@@ -14,6 +14,8 @@ import pytest
 from app.ports import PortInUseError, bind_listening_socket, reserve_port
 from serve_process import serve_popen
 
+pytestmark = pytest.mark.server
+
 def _listening() -> socket.socket:
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))

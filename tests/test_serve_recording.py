@@ -32,6 +32,8 @@ from serve_process import get_json, start_serve, wait_for
 
 from vcnode.recording.viewer import private_env, rerun_binary
 
+pytestmark = pytest.mark.server
+
 G_SLIDER_LABEL = "g (m/s²)"
 NEW_G = 11.3
 

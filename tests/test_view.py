@@ -21,6 +21,8 @@ from vcnode.recording.session import close_recording, open_recording
 from vcnode.recording.viewer import ViewerError, check_rrd, start_web_viewer
 from vcnode.systems.mujoco_pendulum import MujocoPendulumSim
 
+pytestmark = pytest.mark.browser
+
 REPO = Path(__file__).resolve().parents[1]
 
 
