@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+from gym_cartpole import gym_env, gym_step
 
 from vcnode.systems import get_system
 from vcnode.systems.cartpole import MAX_FORCE
@@ -11,21 +12,6 @@ from vcnode.systems.cartpole import MAX_FORCE
 PARAM_SETS = [(9.8, 1.0, 0.1, 0.5), (6.0, 1.4, 0.05, 0.3), (13.0, 0.5, 0.15, 0.75), (9.8, 0.45, 0.16, 0.2)]
 
 
-def _gym_step(env: CartPoleEnv, force: float) -> np.ndarray:
-    """Gymnasium's own step with force ``force``: action 1 pushes with +force_mag, 0 with -force_mag."""
-    env.force_mag = abs(force)
-    env.steps_beyond_terminated = None  # we ignore termination: keep Gymnasium quiet
-    env.step(1 if force >= 0 else 0)
-    return np.array(env.state)
-
-
-def _gym_env(params) -> CartPoleEnv:
-    env = CartPoleEnv()
-    env.reset(seed=0)
-    env.gravity, env.masscart, env.masspole, env.length = params
-    env.total_mass = env.masspole + env.masscart  # derived in __init__: keep them consistent
-    env.polemass_length = env.masspole * env.length
-    return env
 
 
 def test_nominal_parameters_are_gymnasiums():
@@ -40,13 +26,13 @@ def test_cartpole_matches_gymnasium_step_for_step():
     system = get_system("cartpole")
     params = np.array(PARAM_SETS)
     state = system.initial_state(rng, len(params), mode="swingup")
-    envs = [_gym_env(p) for p in PARAM_SETS]
+    envs = [gym_env(p) for p in PARAM_SETS]
     for env, s in zip(envs, state):
         env.state = s.copy()
     for _ in range(200):
         force = rng.uniform(-15.0, 15.0, size=(len(params), 1))  # beyond ±10 on purpose
         state = system.step(state, force, params)
-        reference = np.array([_gym_step(env, float(np.clip(f, -MAX_FORCE, MAX_FORCE))) for env, f in zip(envs, force[:, 0])])
+        reference = np.array([gym_step(env, float(np.clip(f, -MAX_FORCE, MAX_FORCE))) for env, f in zip(envs, force[:, 0])])
         np.testing.assert_allclose(state, reference, atol=1e-9, rtol=0)
     assert np.ptp(state[:, 2]) > 0.1  # the instances went their own ways
 

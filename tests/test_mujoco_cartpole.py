@@ -5,6 +5,7 @@ rendering."""
 import numpy as np
 import pytest
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+from gym_cartpole import gym_env, gym_step
 from scipy.integrate import solve_ivp
 
 from vcnode.data.randomize import sample_params
@@ -22,21 +23,6 @@ def _params(seed: int) -> np.ndarray:
     return np.concatenate([np.array(PARAM_SETS), sample_params(CartPole(), 5, np.random.default_rng(seed))])
 
 
-def _gym_env(params) -> CartPoleEnv:
-    env = CartPoleEnv()
-    env.reset(seed=0)
-    env.gravity, env.masscart, env.masspole, env.length = params
-    env.total_mass = env.masspole + env.masscart  # derived in __init__: keep them consistent
-    env.polemass_length = env.masspole * env.length
-    return env
-
-
-def _gym_step(env: CartPoleEnv, force: float) -> np.ndarray:
-    """Gymnasium's own step with a continuous force: action 1 pushes with +force_mag, 0 with -force_mag."""
-    env.force_mag = abs(force)
-    env.steps_beyond_terminated = None  # termination is ignored: keep Gymnasium quiet
-    env.step(1 if force >= 0 else 0)
-    return np.array(env.state)
 
 
 def test_registered_and_shaped_like_the_cartpole():
@@ -72,7 +58,7 @@ def test_compatible_mode_matches_gymnasiums_cartpole_env_step_for_step():
     params = _params(3)
     sim = MujocoCartPoleSim()
     for row in params:
-        env = _gym_env(row)
+        env = gym_env(row)
         sim.set_params(*row)
         start = np.array([rng.uniform(-0.5, 0.5), 0.0, np.pi + rng.uniform(-0.3, 0.3), 0.0])
         env.state = start.copy()
@@ -81,7 +67,7 @@ def test_compatible_mode_matches_gymnasiums_cartpole_env_step_for_step():
         for _ in range(150):
             force = float(rng.uniform(-MAX_FORCE, MAX_FORCE))
             state = sim.step(force)
-            worst = max(worst, np.abs(state - _gym_step(env, force)).max())
+            worst = max(worst, np.abs(state - gym_step(env, force)).max())
         assert worst < 1e-6, (row, worst)
 
 
