@@ -4,7 +4,6 @@ rendering."""
 
 import numpy as np
 import pytest
-from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gym_cartpole import gym_env, gym_step
 from scipy.integrate import solve_ivp
 
