@@ -4,8 +4,10 @@
 Example: ``vcnode-app evaluate identify --model assets/models/mujoco-pendulum-vcnodeti
 --episodes 1000 --seed 12345 --json [--rrd FILE]``; JSON keys in :mod:`vcnode.evaluate.identify`;
 ``--rrd`` records the RMSE tables and ``--rrd-windows`` windows (``/eval/identify`` in
-:mod:`vcnode.recording.layout`). Bad arguments print one ``error: --option: ...`` line and
-exit 2 before any work; a run that fails exits 1.
+:mod:`vcnode.recording.layout`). Both subcommands also run as the ranks of a ``torchrun`` job
+(``torchrun --standalone --nproc-per-node N -m app.cli evaluate identify ...``): the ranks share
+the work and rank 0 prints the merged result. Bad arguments print one ``error: --option: ...``
+line and exit 2 before any work; a run that fails exits 1.
 """
 
 from __future__ import annotations
@@ -57,15 +59,31 @@ def register(cli: typer.Typer) -> None:
             bad_argument(f"{models_dir}: folder not found", "--models-dir")
         names = [s.strip() for s in baselines.split(",") if s.strip()]
         select = None if names == ["all"] else ([] if names == ["none"] else names)
+        from vcnode.train.distributed import DistributedError, init_distributed, launched_by_torchrun, shutdown
+
+        from app.commands.errors import failed
+
+        # under torchrun the ranks share the windows (vcnode.evaluate.identify); rank 0 prints
+        try:
+            dist = init_distributed("cpu") if launched_by_torchrun() else None
+        except DistributedError as exc:
+            failed(str(exc))
         try:
             result = run_identify_benchmark(model, episodes, seed, select, models_dir or ASSETS_MODELS,
                                             [s.strip() for s in solvers.split(",") if s.strip()], latency,
-                                            rrd=rrd, rrd_windows=rrd_windows)
+                                            rrd=rrd, rrd_windows=rrd_windows, dist=dist)
         except (BenchmarkError, CheckpointError) as exc:
             # the benchmark checks its inputs before it runs: what it refuses is an argument
             bad_argument(str(exc), option_in(str(exc), {"episodes": "--episodes", "seed": "--seed",
                                                         "solver": "--solvers", "baseline": "--baselines",
                                                         "checkpoint": "--model", "model": "--model"}))
+        except DistributedError as exc:
+            failed(str(exc))
+        finally:
+            if dist is not None:
+                shutdown(dist)
+        if result is None:  # another rank than 0: rank 0 prints the merged result
+            return
         text = json.dumps(result, indent=2) if as_json else format_table(result)
         if result.get("rrd") and not as_json:
             text += f"\nrecording: {result['rrd']}"

@@ -6,6 +6,8 @@ true-dynamics references (iLQR MPC, energy shaping + LQR) run on the same instan
 start sets; JSON keys are documented in :mod:`vcnode.evaluate.control`. ``--rrd FILE``
 records the first ``--rrd-episodes`` (default 50) episodes of every controller and start set
 and the summary table (entity paths in :mod:`vcnode.recording.layout`, ``/eval/control``).
+Under ``torchrun --standalone --nproc-per-node N -m app.cli evaluate control ...`` the ranks share
+the tasks and rank 0 prints the merged result (the same but for the timings).
 Bad arguments (output paths and the model included, checked before any episode runs) print
 one ``error: --option: ...`` line and exit 2, and nothing is written; no folder is created.
 A run that fails exits 1.
@@ -113,12 +115,28 @@ def control(
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
                             starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes, outcomes=outcomes,
                             progress=progress, controller_options=options)
+    from vcnode.train.distributed import DistributedError, init_distributed, launched_by_torchrun, shutdown
+
+    from app.commands.errors import failed
+
+    # under torchrun the ranks share the tasks (vcnode.evaluate.control); rank 0 prints
     try:
-        result = evaluate_control(cfg)
+        dist = init_distributed("cpu") if launched_by_torchrun() else None
+    except DistributedError as exc:
+        failed(str(exc))
+    try:
+        result = evaluate_control(cfg, dist=dist)
+    except DistributedError as exc:
+        failed(str(exc))
     except (CheckpointError, ValueError) as exc:
         # evaluate_control checks its configuration (the --mpc names and values) before any episode
         bad_argument(str(exc), option_in(str(exc), {"mpc setting": "--mpc", "setting": "--mpc", "model": "--model",
                                                     "checkpoint": "--model"}))
+    finally:
+        if dist is not None:
+            shutdown(dist)
+    if result is None:  # another rank than 0: rank 0 prints the merged result
+        return
     typer.echo(json.dumps(result, indent=2) if as_json else format_table(result))
 
 

@@ -11,7 +11,8 @@ A :class:`Dataset` holds E episodes of T steps of one system family:
 - ``dt`` (s), ``system`` (registry name), ``seed`` and ``config`` (the :class:`GenerateConfig`)
 
 Generation is chunked over episodes (``chunk_episodes`` per chunk, each chunk with its
-own child of ``SeedSequence(seed)``) so the same config gives the same arrays, and
+own child of ``SeedSequence(seed)``; :func:`iter_chunks` yields them one at a time, which the
+sharded writer :mod:`vcnode.data.shards` uses) so the same config gives the same arrays, and
 :func:`save_dataset` writes the same bytes (fixed zip timestamps, no compression,
 temporary file then rename). Observations are computed once per chunk from the stored
 states, so ``System.observe`` must be a pure function of the state. Arrays are float64
@@ -27,6 +28,7 @@ import tempfile
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -130,11 +132,8 @@ def _initial_state(system: System, rng: np.random.Generator, n: int, start: str)
     return system.initial_state(rng, n, start)
 
 
-def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
-    """Simulate ``config.episodes`` randomised instances for ``config.steps`` observations.
-
-    Raises :class:`DatasetError` for an unknown system, start mode or action kind, or
-    non-positive counts, before any simulation. ``progress`` shows a tqdm bar (stderr)."""
+def _checked_system(config: GenerateConfig) -> System:
+    """The system of ``config`` after every check that needs no simulation (:class:`DatasetError`)."""
     config.validate()
     system = _resolve_system(config.system)
     try:
@@ -142,15 +141,39 @@ def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
         sample_params(system, 0, np.random.default_rng(0), config.params)
     except ValueError as exc:
         raise DatasetError(str(exc)) from None
+    return system
 
+
+def _simulate_chunk(system: System, config: GenerateConfig, n: int, child: np.random.SeedSequence,
+                    bar) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+    """``n`` episodes drawn from ``child``: ``(x (n,T,dx), u (n,T,du), state (n,T,ds), params (n,P))``."""
+    T, ds, dx = int(config.steps), system.state_dim, system.obs_dim
+    rng = np.random.default_rng(child)
+    p = sample_params(system, n, rng, config.params) if config.randomize else system.nominal_params(n)
+    s = _initial_state(system, rng, n, config.start)
+    a = make_actions(config.actions, rng, n, T, system.action_low, system.action_high)
+    a_t = np.ascontiguousarray(a.transpose(1, 0, 2))  # (T, n, du): one contiguous slice a step
+    traj = np.empty((T, n, ds))
+    traj[0] = s
+    for t in range(T - 1):
+        s = system.step(s, a_t[t], p)
+        traj[t + 1] = s
+        if (t + 1) % 50 == 0:
+            bar.update(50 * n)
+    state = np.ascontiguousarray(traj.transpose(1, 0, 2))
+    # observations are a pure function of the state: one vectorised call per chunk
+    x = system.observe(state.reshape(n * T, ds)).reshape(n, T, dx)
+    bar.update(n * T - 50 * n * ((T - 1) // 50))
+    return x, a, state, p
+
+
+def iter_chunks(config: GenerateConfig, progress: bool = False) -> Iterator[tuple[int, Dataset]]:
+    """The episodes of ``config`` chunk by chunk, in order: ``(first episode, Dataset of the chunk)``
+    (each chunk ``chunk_episodes`` episodes or fewer, drawn from its own child of
+    ``SeedSequence(seed)``), so a whole dataset never needs to be in memory at once; their
+    concatenation is :func:`generate_dataset`. Checks as :func:`generate_dataset`."""
+    system = _checked_system(config)
     E, T = int(config.episodes), int(config.steps)
-    ds, du = system.state_dim, system.action_dim
-    dx = system.obs_dim
-    x = np.empty((E, T, dx))
-    u = np.empty((E, T, du))
-    state = np.empty((E, T, ds))
-    params = np.empty((E, len(system.param_names)))
-
     starts = list(range(0, E, config.chunk_episodes))
     children = np.random.SeedSequence(int(config.seed)).spawn(len(starts))
     from tqdm import tqdm
@@ -158,26 +181,26 @@ def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
     with tqdm(total=E * T, disable=not progress, unit="step", unit_scale=True,
               desc=f"generate {config.system}") as bar:
         for lo, child in zip(starts, children):
-            hi = min(lo + config.chunk_episodes, E)
-            n = hi - lo
-            rng = np.random.default_rng(child)
-            p = sample_params(system, n, rng, config.params) if config.randomize else system.nominal_params(n)
-            s = _initial_state(system, rng, n, config.start)
-            a = make_actions(config.actions, rng, n, T, system.action_low, system.action_high)
-            params[lo:hi] = p
-            u[lo:hi] = a
-            a_t = np.ascontiguousarray(a.transpose(1, 0, 2))  # (T, n, du): one contiguous slice a step
-            traj = np.empty((T, n, ds))
-            traj[0] = s
-            for t in range(T - 1):
-                s = system.step(s, a_t[t], p)
-                traj[t + 1] = s
-                if (t + 1) % 50 == 0:
-                    bar.update(50 * n)
-            state[lo:hi] = traj.transpose(1, 0, 2)
-            # observations are a pure function of the state: one vectorised call per chunk
-            x[lo:hi] = system.observe(state[lo:hi].reshape(n * T, ds)).reshape(n, T, dx)
-            bar.update(n * T - 50 * n * ((T - 1) // 50))
+            n = min(lo + config.chunk_episodes, E) - lo
+            x, u, state, p = _simulate_chunk(system, config, n, child, bar)
+            yield lo, Dataset(x, u, state, p, tuple(system.param_names), float(system.dt), config.system,
+                              int(config.seed), asdict(config))
+
+
+def generate_dataset(config: GenerateConfig, progress: bool = False) -> Dataset:
+    """Simulate ``config.episodes`` randomised instances for ``config.steps`` observations.
+
+    Raises :class:`DatasetError` for an unknown system, start mode or action kind, or
+    non-positive counts, before any simulation. ``progress`` shows a tqdm bar (stderr)."""
+    system = _checked_system(config)
+    E, T = int(config.episodes), int(config.steps)
+    x = np.empty((E, T, system.obs_dim))
+    u = np.empty((E, T, system.action_dim))
+    state = np.empty((E, T, system.state_dim))
+    params = np.empty((E, len(system.param_names)))
+    for lo, chunk in iter_chunks(config, progress):
+        hi = lo + chunk.n_episodes
+        x[lo:hi], u[lo:hi], state[lo:hi], params[lo:hi] = chunk.x, chunk.u, chunk.state, chunk.params
     return Dataset(x, u, state, params, tuple(system.param_names), float(system.dt),
                    config.system, int(config.seed), asdict(config))
 
@@ -283,5 +306,5 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     return Dataset(x, u, state, params, names, dt, str(a["system"]), int(a["seed"]), config)
 
 
-__all__ = ["Dataset", "DatasetError", "GenerateConfig", "check_writable", "generate_dataset",
+__all__ = ["Dataset", "DatasetError", "GenerateConfig", "check_writable", "generate_dataset", "iter_chunks",
            "load_dataset", "save_dataset", "write_npz"]

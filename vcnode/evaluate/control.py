@@ -17,7 +17,8 @@ Success rules, on the wrapped angle θ(t), t = 0 … 200 (the states visited):
 Parallelism: instances are split into chunks; each (start set, controller, chunk) is one task
 run by a pool of ``workers`` processes (one torch thread each); inside a task the
 identification and condensing are batched over the chunk's instances and the QPs are solved
-one by one with OSQP.
+one by one with OSQP. Under ``torchrun`` (``dist=``) the ranks share the tasks and merge the
+outputs: the same JSON as one process but for the timings.
 
 JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 
@@ -200,6 +201,7 @@ def run_task(task: dict) -> dict:
         "mode": episode_modes(theta, cadm, strict, ep.excitation_steps),
         "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
         "model_failures": np.array([getattr(controller, "model_failures", 0)]),
+        "budget_cuts": np.array([getattr(controller, "budget_cuts", 0)]),
         "qp_s": ep.qp_s[:, ctrl].ravel(),
         "solve_s": ep.solve_s[:, ctrl].ravel(),
         "identify_per_instance_s": ep.identify_s[ctrl] / len(params),
@@ -237,9 +239,16 @@ def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray
 
 
 # ----------------------------------------------------------------------------- main entry
-def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
-    """Run the evaluation described in the module docstring; returns the JSON-safe dict."""
+def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any] | None:
+    """Run the evaluation described in the module docstring; returns the JSON-safe dict.
+
+    ``dist``: this process's rank in a ``torchrun`` job (``vcnode.train.distributed.Dist``): the
+    ranks run every ``world_size``-th task (each with its own ``workers`` pool) and merge the
+    outputs; rank 0 alone probes the latency, writes ``png``/``rrd``/``outcomes`` and returns the
+    result (the one-process result but for the timings); the other ranks return None."""
     from tqdm import tqdm
+
+    main_rank = dist is None or dist.is_main
 
     if cfg.instances < 1:
         raise ValueError(f"instances must be at least 1, got {cfg.instances}")
@@ -274,8 +283,10 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
                                   state0=starts[start][idx], excitation=excitation[idx]))
     # the learned controller's tasks are the slowest: hand them out first
     tasks.sort(key=lambda t: t["controller"] != "vcnode")
+    if dist is not None and dist.distributed:
+        tasks = tasks[dist.rank::dist.world_size]  # this rank's share; merged below
     outputs: list[dict] = []
-    bar = tqdm(total=len(cfg.starts) * len(cfg.controllers) * N, unit="episode", disable=not cfg.progress,
+    bar = tqdm(total=sum(len(t["index"]) for t in tasks), unit="episode", disable=not (cfg.progress and main_rank),
                desc="evaluate control")
     if cfg.workers > 1 and len(tasks) > 1:
         ctx = mp.get_context("spawn")
@@ -289,6 +300,12 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
             outputs.append(out)
             bar.update(len(out["index"]))
     bar.close()
+    if dist is not None and dist.distributed:
+        from vcnode.train.distributed import all_gather_objects
+
+        outputs = [o for part in all_gather_objects(dist, outputs, "merging episodes") for o in part]
+        if not main_rank:
+            return None
 
     probe = None
     if "vcnode" in cfg.controllers and cfg.latency_steps > 0:
@@ -315,6 +332,7 @@ def evaluate_control(cfg: ControlEvalConfig) -> dict[str, Any]:
                 "return_std": float(m["returns"].std()),
                 "safe_action_rate": float(m["safe"].mean()),
                 "model_failures": int(sum(int(o["model_failures"].sum()) for o in outs)),
+                "budget_cuts": int(sum(int(o["budget_cuts"].sum()) for o in outs)),
                 "n": int(len(m["returns"])),
             }
     latency = None

@@ -50,6 +50,9 @@ JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints i
   :mod:`vcnode.recording.layout`, ``/eval/identify``)
 
 Model names are the checkpoint folder names (e.g. ``mujoco-pendulum-vcnodeti``).
+
+Under ``torchrun`` (``dist=``) the ranks split the windows' predictions and merge them; the JSON
+is the one-process JSON except for the timings (``latency_ms``, ``wall_time_s``).
 """
 
 from __future__ import annotations
@@ -277,6 +280,25 @@ def measure_latency(runner: _Runner, x: np.ndarray, u: np.ndarray, p: np.ndarray
     return out
 
 
+#: windows per shard of a ``torchrun`` job: a multiple of the prediction chunks (256 and 64), so every
+#: window is predicted in the same batch as in one process and the sums are the same to the bit
+SHARD_WINDOWS = 256
+
+
+def _on_ranks(predict, x: np.ndarray, u: np.ndarray, p: np.ndarray, dist: Any) -> np.ndarray:
+    """``predict(x, u, p)`` of all windows, each rank computing its blocks of :data:`SHARD_WINDOWS`
+    (``vcnode.train.distributed.my_share``) and every rank receiving them all, in window order."""
+    if dist is None or not dist.distributed:
+        return predict(x, u, p)
+    from vcnode.train.distributed import all_gather_objects, my_share
+
+    mine = {lo: predict(x[lo:hi], u[lo:hi], p[lo:hi]) for lo, hi in my_share(len(x), dist, SHARD_WINDOWS)}
+    merged: dict[int, np.ndarray] = {}
+    for part in all_gather_objects(dist, mine, "merging predictions"):
+        merged.update(part)
+    return np.concatenate([merged[lo] for lo in sorted(merged)])
+
+
 def run_identify_benchmark(
     model: str | Path,
     episodes: int = 1000,
@@ -288,11 +310,17 @@ def run_identify_benchmark(
     repeats: int = 15,
     rrd: str | Path | None = None,
     rrd_windows: int = 4,
-) -> dict[str, Any]:
+    dist: Any = None,
+) -> dict[str, Any] | None:
     """Run the benchmark of the module docstring for checkpoint ``model`` and the baselines found
     under ``models_dir`` (``baselines``: kinds/folder names to keep; None = all; [] = none).
     ``rrd``: also write a Rerun recording there (``rrd_windows`` windows of truth and predictions).
+    ``dist``: this process's rank in a ``torchrun`` job (``vcnode.train.distributed.Dist``): the
+    ranks share the predictions (:data:`SHARD_WINDOWS` windows at a time) and rank 0 alone times
+    the latencies, writes ``rrd`` and returns the result (the same as one process's but for the
+    timings); the other ranks return None.
     Raises :class:`BenchmarkError` or ``CheckpointError`` with one readable message."""
+    main_rank = dist is None or dist.is_main
     t_start = time.perf_counter()
     if rrd is not None:
         from vcnode.recording.log_eval import check_eval_path
@@ -333,15 +361,16 @@ def run_identify_benchmark(
     for folder, loaded in [(main_dir, main)] + [(f, load_checkpoint(f)) for f in others]:
         runner = ref if loaded is main else _Runner(loaded)
         name = folder.name if folder.name not in ("best", "last") else f"{folder.parent.name}/{folder.name}"
-        pred_raw = runner.predict_raw(x, u, p)
+        pred_raw = _on_ranks(runner.predict_raw, x, u, p, dist)
         recorded[name] = pred_raw[:keep]
         if getattr(runner.model, "predicts_from_x0", True):
             entry: dict[str, Any] = dict(path=str(folder), kind=loaded.kind,
-                                         **both(pred_raw, runner.predict_one_step_raw(x, u, p)))
+                                         **both(pred_raw, _on_ranks(runner.predict_one_step_raw, x, u, p, dist)))
         else:  # the model cannot start from a true state: no one-step measure
             entry = dict(path=str(folder), kind=loaded.kind,
                          **rmse_report(ref.x_norm.transform(pred_raw), target_n, features), one_step=None)
-        entry["latency_ms"] = measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats) if latency else {}
+        entry["latency_ms"] = (measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats)
+                               if latency and main_rank else {})
         models[name] = entry
     physics = ({name: both(*pred) for name, pred in physics_predictions(x, u).items()}
                if main.system in PHYSICS_FAMILIES else {})
@@ -356,6 +385,8 @@ def run_identify_benchmark(
                   measure_one_step=MEASURE_ONE_STEP, data=used, rmse=rmse, rmse_one_step=rmse_one,
                   models=models, physics=physics, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
                   wall_time_s=round(time.perf_counter() - t_start, 2), rrd=None if rrd is None else str(rrd))
+    if not main_rank:
+        return None
     if rrd is not None:
         from vcnode.recording.log_eval import record_identify_eval
         from vcnode.systems import get_system

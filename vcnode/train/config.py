@@ -37,7 +37,14 @@ class TrainConfig:
     """Optimiser steps per epoch, each on ``batch_size`` windows drawn uniformly from all
     (training instance, start step) pairs."""
     batch_size: int = 256
-    """Windows of 61 steps per optimiser step."""
+    """Windows of 61 steps per optimiser step (the global batch, over all ranks together)."""
+    batch_parts: int = 1
+    """The batch is cut into this many equal parts, each of whose loss draws its randomness (input
+    noise, embedding sample, rollout starts and teacher forcing) from its own generator seeded by
+    (seed, step, part); a run on N ranks computes parts/N of them on each rank, so its losses and
+    gradients do not depend on the number of ranks (``vcnode.train.distributed``). A new run on N
+    ranks with the default 1 uses N; a resumed run keeps its own (re-cut when the new number of
+    ranks does not divide it)."""
     lr: float = 1e-3
     """Peak Adam learning rate (after warm-up)."""
     lr_final: float = 5e-5
@@ -90,10 +97,12 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` (one readable line) for settings that cannot train."""
-        for name in ("epochs", "steps_per_epoch", "batch_size", "val_windows", "threads"):
+        for name in ("epochs", "steps_per_epoch", "batch_size", "batch_parts", "val_windows", "threads"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.batch_size % self.batch_parts:
+            raise ValueError(f"batch_size {self.batch_size} cannot be cut into {self.batch_parts} equal batch_parts")
         if self.threads > 2:
             raise ValueError(f"threads must be 1 or 2 on this shared machine, got {self.threads}")
         if not (isinstance(self.keep_every, int) and not isinstance(self.keep_every, bool) and self.keep_every >= 0):

@@ -9,6 +9,10 @@ steps or until ``config.minutes`` of training wall time (whichever comes first):
    minimises ``model.training_loss(x, u, teacher_forcing=tf(p), generator, noise_std)``
    (negative ELBO with prior N(0, I); random rollout starts and input noise happen inside),
    with Adam, warm-up + cosine learning rate and gradient clipping (:mod:`vcnode.train.config`);
+   the batch is cut into ``batch_parts`` equal parts whose losses draw from their own
+   generators seeded by (seed, step, part) and are averaged, so a ``torchrun`` job whose ranks
+   each compute a share of the parts (``DistributedDataParallel``, :mod:`vcnode.train.distributed`)
+   trains the same model as one process;
 3. after each epoch validates on fixed windows of the held-out instances: the loss terms with
    no teacher forcing and no noise, and ``val_rmse``, the RMSE of the 30-step prediction from
    ``x[30]`` under ``u[30:60]`` against ``x[31:61]`` (normalised units, over all observation
@@ -17,7 +21,10 @@ steps or until ``config.minutes`` of training wall time (whichever comes first):
    ``out_dir/best/`` (checkpoint) whenever ``val_rmse`` improves. ``resume=True`` continues from
    ``out_dir/last/`` at the saved step with the saved optimiser and RNG states.
 
-Ctrl-C or SIGTERM stops after the current step and still saves.
+Ctrl-C or SIGTERM stops after the current step and still saves (on every rank at the same step:
+the ranks agree on stopping and on the elapsed time before each step). Rank 0 alone validates,
+logs and writes; the windows come from ``.npz`` files in memory or are streamed from a sharded
+folder (:mod:`vcnode.train.data`).
 """
 
 from __future__ import annotations
@@ -42,7 +49,9 @@ from vcnode.models.base import Model
 from vcnode.models.checkpoint import load_checkpoint, save_checkpoint
 from vcnode.models.registry import MODEL_KINDS
 from vcnode.train.config import TrainConfig
-from vcnode.train.data import TrainData, fixed_windows, load_training_data, sample_windows
+from vcnode.train.data import TrainData, draw_windows, fixed_windows, load_training_data, sample_from
+from vcnode.train.distributed import (Dist, all_reduce, barrier, is_lost_peer, lost_rank, my_parts, part_generator,
+                                      wrap_ddp)
 from vcnode.train.resume import TrainState, load_training_state, read_train_state, save_training_state
 
 BEST, LAST = "best", "last"
@@ -195,6 +204,8 @@ def generate_command(source: dict[str, Any]) -> str:
         parts.append("--nominal")
     if c.get("params", "normal") != "normal":
         parts += ["--params", str(c["params"])]
+    if source.get("shard_episodes"):
+        parts += ["--shard-episodes", str(source["shard_episodes"])]
     parts += ["--out", source["path"]]
     return " ".join(shlex.quote(p) for p in parts)
 
@@ -208,7 +219,10 @@ def validate(model: Model, x: torch.Tensor, u: torch.Tensor, seed: int, params: 
     ``params (W, P)``: raw physical parameters per window, passed to the oracle only."""
     was_training = model.training
     model.eval()
-    gen = torch.Generator().manual_seed(int(seed) + 104729)
+    device = next(iter(model.parameters()), torch.zeros(0)).device
+    x, u = x.to(device), u.to(device)
+    params = None if params is None else params.to(device)
+    gen = torch.Generator(device=device).manual_seed(int(seed) + 104729)
     sums: dict[str, float] = {}
     sq, count = 0.0, 0
     for lo in range(0, x.shape[0], chunk):
@@ -274,27 +288,90 @@ def _init_checkpoint(config: TrainConfig) -> tuple[Model, Any, dict[str, Any]]:
 
 
 def _card(config: TrainConfig, data: TrainData, state: TrainState, stopped_by: str, command: str | None,
-          metrics: dict[str, float], init_record: dict[str, Any] | None = None) -> dict[str, Any]:
+          metrics: dict[str, float], init_record: dict[str, Any] | None = None,
+          dist: Dist | None = None) -> dict[str, Any]:
     return dict(
         system=data.system,
         model_kind=config.model,
         seed=config.seed,
         commands=dict(data=[generate_command(s) for s in data.sources], train=command),
         data=dict(files=data.sources, train_instances=int(len(data.train_idx)), val_instances=int(len(data.val_idx)),
-                  steps_per_episode=int(data.x_train.shape[1]), dt=data.dt,
+                  steps_per_episode=data.n_steps, dt=data.dt, streamed=data.streamed,
                   normalisation=("min-max per feature: the --init-from checkpoint's statistics" if init_record
                                  else "min-max per feature on the training instances") + "; actions by the control limits"),
         train_config=config.to_dict(),
         init_from=init_record,
         training=dict(steps=state.step, epochs=state.epoch, time_s=round(state.elapsed_s, 1), stopped_by=stopped_by,
                       machine=f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
-                      threads=torch.get_num_threads(), torch=torch.__version__),
+                      threads=torch.get_num_threads(), torch=torch.__version__,
+                      **(dist or Dist()).describe()),
         metrics=dict(metrics, best_val_rmse=None if math.isinf(state.best_val_rmse) else state.best_val_rmse,
                      best_epoch=state.best_epoch,
                      measure="val_rmse: RMSE of the 30-step prediction, min-max normalised units, all observation "
                              "features, held-out instances"),
         history=state.history,
     )
+
+
+class _LossModule(torch.nn.Module):
+    """The training loss of a step as a module's ``forward`` (what ``DistributedDataParallel``
+    wraps): the mean over this rank's batch parts of ``model.training_loss``, each part with its
+    own generator; ``objective`` is the loss plus the KL warm-up's correction (what is minimised)."""
+
+    def __init__(self, model: Model) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, parts: list[dict[str, Any]], teacher_forcing: float, noise_std: float,
+                kl_scale: float) -> dict[str, torch.Tensor]:
+        totals: dict[str, torch.Tensor] = {}
+        beta = getattr(self.model.config, "beta", None)
+        for part in parts:
+            out = self.model.training_loss(part["x"], part["u"], teacher_forcing=teacher_forcing,
+                                           generator=part["generator"], noise_std=noise_std, **part["kw"])
+            objective = out["loss"]
+            if kl_scale != 1.0 and beta is not None and "kl" in out:
+                objective = objective + (beta * kl_scale - beta) * out["kl"]
+            for key, value in dict(out, objective=objective).items():
+                totals[key] = totals[key] + value if key in totals else value
+        return {key: value / len(parts) for key, value in totals.items()}
+
+
+def _unused_parameters(model: Model, data: TrainData, config: TrainConfig) -> bool:
+    """Whether a loss leaves some trainable parameter without a gradient (probed on two windows with
+    a throw-away generator; the model's gradients are cleared again)."""
+    gen = torch.Generator().manual_seed(0)
+    xb, ub, inst = sample_from(data.train, 2, gen)
+    device = next(model.parameters()).device
+    kw = dict(params=data.p_train[inst].to(device)) if trains_on_params(model) else {}
+    out = model.training_loss(xb.to(device), ub.to(device), teacher_forcing=0.5,
+                              generator=torch.Generator(device=device).manual_seed(0), noise_std=config.noise_std, **kw)
+    out["loss"].backward()
+    unused = any(p.grad is None for p in model.parameters() if p.requires_grad)
+    model.zero_grad(set_to_none=True)
+    return unused
+
+
+def _resolve_parts(config: TrainConfig, dist: Dist, resumed: bool, say: Callable[[str], None]) -> TrainConfig:
+    """``config`` with a ``batch_parts`` the ranks can share: a new run on N ranks with the default
+    1 cuts the batch in N (another number N does not divide is refused); a resumed run whose parts
+    N does not divide is re-cut in N (its loss draws then change; said in the log)."""
+    import dataclasses
+
+    parts = config.batch_parts
+    if parts % dist.world_size == 0:
+        return config
+    if not resumed and parts != 1:
+        raise TrainError(f"batch_parts {parts} cannot be shared by {dist.world_size} ranks; use a multiple of "
+                         f"{dist.world_size}")
+    if resumed:
+        say(f"the saved run cut its batch into {parts} parts, which {dist.world_size} ranks cannot share: re-cut "
+            f"into {dist.world_size} (the loss draws change from here on)")
+    parts = dist.world_size
+    if config.batch_size % parts:
+        raise TrainError(f"batch_size {config.batch_size} cannot be shared by {dist.world_size} ranks; "
+                         f"use a multiple of {dist.world_size}")
+    return dataclasses.replace(config, batch_parts=parts)
 
 
 def train(
@@ -307,14 +384,26 @@ def train(
     command: str | None = None,
     log: Callable[[str], None] | None = None,
     extend: dict[str, Any] | None = None,
+    dist: Dist | None = None,
+    verify_data: bool = True,
 ) -> TrainResult:
     """Train (or with ``resume`` continue) a model; see the module docstring. ``data_paths`` may
     be None when resuming (the saved ones are used). ``command`` is recorded in the model card.
     A resumed run keeps its saved settings except ``epochs`` and ``minutes``: those of ``extend``
     when given (e.g. only what a user set), else those of ``config``.
-    Raises ``TrainError``/``DatasetError``/``ResumeError``/``CheckpointError`` with one readable line."""
+
+    ``dist``: this process's rank in a ``torchrun`` job (:func:`vcnode.train.distributed.init_distributed`;
+    None: one process on the CPU). Every rank runs this function on the same arguments; each
+    computes its share of every batch (:mod:`vcnode.train.distributed`), rank 0 alone validates,
+    logs, shows the bar and writes checkpoints. A run resumes on any number of ranks.
+    ``verify_data``: check a sharded dataset's sha256 per shard first (``load_training_data``).
+    Raises ``TrainError``/``DatasetError``/``ResumeError``/``CheckpointError`` with one readable line,
+    and ``DistributedError`` when another rank is lost."""
     from tqdm import tqdm
 
+    dist = dist or Dist()
+    main = dist.is_main
+    device = torch.device(dist.device)
     out = Path(out_dir)
     best_dir, last_dir = out / BEST, out / LAST
     saved: dict[str, Any] | None = None
@@ -335,24 +424,25 @@ def train(
     except ValueError as exc:
         raise TrainError(str(exc)) from None
     config.model = resolve_kind(config.model)
+    say = (log or (lambda msg: tqdm.write(msg, file=sys.stderr))) if main else (lambda msg: None)
+    config = _resolve_parts(config, dist, saved is not None, say)
 
     torch.set_num_threads(max(1, min(2, config.threads)))
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
     base = _init_checkpoint(config) if saved is None and config.init_from else None
     data = load_training_data(data_paths, config.val_fraction, config.seed, system=config.system,
-                              x_norm=None if base is None else base[1])
+                              x_norm=None if base is None else base[1], verify=verify_data)
     if base is not None:
         init_record = base[2]
     elif saved is not None and config.init_from:  # a resumed fine-tune keeps the record made at its start
         init_record = json.loads((last_dir / "card.json").read_text()).get("init_from")
     else:
         init_record = None
-    x_val, u_val, inst_val = fixed_windows(data.x_val, data.u_val, config.val_windows, config.seed)
+    x_val, u_val, inst_val = fixed_windows(data.val, None, config.val_windows, config.seed)
     p_val = data.p_val[inst_val]
     batch_gen = torch.Generator().manual_seed(config.seed)
-    loss_gen = torch.Generator().manual_seed(config.seed + 1)
-    rngs = {"batch": batch_gen, "loss": loss_gen}
+    rngs = {"batch": batch_gen}
 
     if saved is not None:
         model = load_checkpoint(last_dir).model
@@ -365,17 +455,23 @@ def train(
     else:
         model = build_model(config, data)
         state = TrainState()
-    model.float().train()
+    model = model.float().to(device).train()
     params = [p for p in model.parameters() if p.requires_grad]
     trainable = bool(params)
-    optimizer = torch.optim.Adam(params if trainable else [torch.nn.Parameter(torch.zeros(1))],
+    optimizer = torch.optim.Adam(params if trainable else [torch.nn.Parameter(torch.zeros(1, device=device))],
                                  lr=config.lr, weight_decay=config.weight_decay)
     if saved is not None:
         load_training_state(last_dir, optimizer, rngs)
+    loss_module = _LossModule(model)
+    unused = trainable and dist.distributed and _unused_parameters(model, data, config)
+    step_loss = wrap_ddp(loss_module, dist, find_unused=unused) if trainable else loss_module
+    part_size = config.batch_size // config.batch_parts
+    mine = my_parts(config.batch_parts, dist)
     extra = dict(train_config=config.to_dict(), data_paths=[str(p) for p in data_paths])
-    say = log or (lambda msg: tqdm.write(msg, file=sys.stderr))
-    say(f"train {config.model} on {data.system}: {len(data.train_idx)} train / {len(data.val_idx)} val instances, "
-        f"{sum(p.numel() for p in params)} parameters, from step {state.step}")
+    say(f"train {config.model} on {data.system}: {len(data.train_idx)} train / {len(data.val_idx)} val instances"
+        f"{' (streamed)' if data.streamed else ''}, {sum(p.numel() for p in params)} parameters, from step "
+        f"{state.step}" + (f"; {dist.world_size} ranks ({dist.backend}, {dist.device}), {len(mine)} of "
+                           f"{config.batch_parts} batch parts each" if dist.distributed else ""))
 
     stopped_by = "epochs"
     metrics: dict[str, float] = {}
@@ -383,18 +479,25 @@ def train(
     session_start = time.monotonic()
     base_elapsed = state.elapsed_s
     tty = sys.stderr.isatty()
-    bar = tqdm(total=config.total_steps, initial=min(state.step, config.total_steps), disable=not show_progress,
-               desc=f"{config.model}/{data.system}", unit="step", dynamic_ncols=True, mininterval=0.5 if tty else 30.0,
-               file=sys.stderr)
+    bar = tqdm(total=config.total_steps, initial=min(state.step, config.total_steps),
+               disable=not (show_progress and main), desc=f"{config.model}/{data.system}", unit="step",
+               dynamic_ncols=True, mininterval=0.5 if tty else 30.0, file=sys.stderr)
     running: dict[str, float] = {}
 
     def budget_left() -> bool:
         return config.minutes is None or state.elapsed_s < 60.0 * config.minutes
 
+    def write(directory: Path, card: dict[str, Any], with_state: bool) -> None:
+        save_checkpoint(directory, model, data.normalizer(), card, system=data.system)
+        if with_state:
+            save_training_state(directory, optimizer, state, extra, rngs)
+
     def end_epoch() -> None:
         nonlocal metrics
-        val = validate(model, x_val, u_val, config.seed, p_val)
         state.epoch += 1
+        if not main:  # rank 0 alone validates and writes; the others go on to the next step's collective
+            return
+        val = validate(model, x_val, u_val, config.seed, p_val)
         metrics = {f"val_{k}": v for k, v in val.items()}
         metrics.update({f"train_{k}": v for k, v in running.items()})
         row = dict(epoch=state.epoch, step=state.step, time_s=round(state.elapsed_s, 1),
@@ -404,20 +507,27 @@ def train(
         improved = val["rmse"] < state.best_val_rmse
         if improved:
             state.best_val_rmse, state.best_epoch = val["rmse"], state.epoch
-        card = _card(config, data, state, stopped_by, command, metrics, init_record)
-        save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
-        save_training_state(last_dir, optimizer, state, extra, rngs)
+        card = _card(config, data, state, stopped_by, command, metrics, init_record, dist)
+        write(last_dir, card, True)
         if improved or not (best_dir / "weights.safetensors").exists():
-            save_checkpoint(best_dir, model, data.normalizer(), card, system=data.system)
+            write(best_dir, card, False)
         if config.keep_every and state.epoch % config.keep_every == 0:
-            save_checkpoint(out / kept_name(state.epoch), model, data.normalizer(), card, system=data.system)
+            write(out / kept_name(state.epoch), card, False)
         say(f"epoch {state.epoch} step {state.step} {state.elapsed_s:.0f}s: train loss {running.get('loss', float('nan')):.5f} "
             f"recon {running.get('recon', float('nan')):.5f} | val loss {val['loss']:.5f} recon {val['recon']:.5f} "
             f"kl {val['kl']:.3f} rmse {val['rmse']:.5f}{' *' if improved else ''}")
 
     with _StopFlag() as flag:
         steps_in_epoch = 0  # a resumed run starts a fresh epoch
-        while state.step < config.total_steps and budget_left() and not flag.raised:
+        stop = False
+        while True:
+            # the ranks agree on stopping and on the elapsed time (the schedules' progress)
+            agreed = all_reduce(dist, torch.tensor([float(flag.raised),
+                                                    base_elapsed + time.monotonic() - session_start],
+                                                   dtype=torch.float64), "max", f"at step {state.step}")
+            stop, state.elapsed_s = bool(agreed[0] > 0), float(agreed[1])
+            if state.step >= config.total_steps or not budget_left() or stop:
+                break
             if not trainable:
                 state.step = config.total_steps
                 break
@@ -425,28 +535,39 @@ def train(
             tf, lr = teacher_forcing(p, config), learning_rate(state.step, p, config)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            xb, ub, inst = sample_windows(data.x_train, data.u_train, config.batch_size, batch_gen)
-            kw = dict(params=data.p_train[inst]) if trains_on_params(model) else {}
-            out_terms = model.training_loss(xb, ub, teacher_forcing=tf, generator=loss_gen,
-                                            noise_std=config.noise_std, **kw)
-            loss = out_terms["loss"]
-            beta = getattr(model.config, "beta", None)
-            if config.kl_warmup > 0 and beta is not None and "kl" in out_terms:
-                loss = loss + (beta * min(1.0, p / config.kl_warmup) - beta) * out_terms["kl"]
+            instance, start = draw_windows(data.train.n_episodes, data.train.n_steps, config.batch_size, batch_gen)
+            parts = []
+            for j in mine:
+                sl = slice(j * part_size, (j + 1) * part_size)
+                xb, ub = data.train.gather(instance[sl], start[sl])
+                kw = dict(params=data.p_train[instance[sl]].to(device)) if trains_on_params(model) else {}
+                parts.append(dict(x=xb.to(device), u=ub.to(device), kw=kw,
+                                  generator=part_generator(config.seed, state.step, j, device)))
+            kl_scale = min(1.0, p / config.kl_warmup) if config.kl_warmup > 0 else 1.0
             optimizer.zero_grad(set_to_none=True)
-            if not torch.isfinite(loss):
+            try:
+                out_terms = step_loss(parts, tf, config.noise_std, kl_scale)
+                objective = out_terms.pop("objective")
+                objective.backward()  # DDP: the gradients are averaged over the ranks here
+            except RuntimeError as exc:
+                if dist.distributed and is_lost_peer(exc):
+                    raise lost_rank(dist, exc, f"at step {state.step}") from None
+                raise
+            names = sorted(out_terms)
+            terms = all_reduce(dist, torch.stack([out_terms[k].detach().double().cpu() for k in names]), "sum",
+                               f"at step {state.step}") / dist.world_size
+            if not torch.isfinite(terms[names.index("loss")]):  # every rank sees the same mean, so all skip
+                optimizer.zero_grad(set_to_none=True)
                 bad += 1
                 if bad >= MAX_BAD_STEPS:
                     raise TrainError(f"{bad} non-finite losses in a row at step {state.step}; lower --lr")
             else:
                 bad = 0
-                loss.backward()
                 if config.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
                 optimizer.step()
-                for key, value in out_terms.items():
-                    v = float(value.detach())
-                    running[key] = v if key not in running else 0.95 * running[key] + 0.05 * v
+                for key, value in zip(names, terms.tolist()):
+                    running[key] = value if key not in running else 0.95 * running[key] + 0.05 * value
             state.step += 1
             steps_in_epoch += 1
             state.elapsed_s = base_elapsed + time.monotonic() - session_start
@@ -456,16 +577,15 @@ def train(
             if steps_in_epoch >= config.steps_per_epoch:
                 end_epoch()
                 steps_in_epoch = 0
-        if flag.raised:
+        if stop:
             stopped_by = "interrupt"
         elif not budget_left() and state.step < config.total_steps:
             stopped_by = "minutes"
         if steps_in_epoch > 0 or state.epoch == 0 or not (last_dir / "train_state.json").exists():
             end_epoch()  # a partial epoch: validate and save so nothing is lost
-        else:  # rewrite the cards with the final stop reason
-            card = _card(config, data, state, stopped_by, command, metrics, init_record)
-            save_checkpoint(last_dir, model, data.normalizer(), card, system=data.system)
-            save_training_state(last_dir, optimizer, state, extra, rngs)
+        elif main:  # rewrite the cards with the final stop reason
+            write(last_dir, _card(config, data, state, stopped_by, command, metrics, init_record, dist), True)
+        barrier(dist, "after the last checkpoint")  # the others wait until rank 0 has written
     bar.close()
     say(f"stopped by {stopped_by} after {state.step} steps, {state.elapsed_s:.0f}s; best val rmse "
         f"{state.best_val_rmse:.5f} (epoch {state.best_epoch}); checkpoints in {best_dir} and {last_dir}")
