@@ -13,10 +13,12 @@ and times every controlled step, in two implementations in the same run:
 The two alternate episode by episode (a noisy shared machine slows both alike). Printed: the
 whole step's median, p95, p99 and max (ms) and the first planned step of each episode, for
 both; for ours, each part's median and p95 per step (identification, encoding, decoder
-Jacobians, Gauss–Newton lifting, Riccati terminal, condensing, OSQP solves, the task's
-terminal term, the rest), measured by wrapping those functions; and the plans' largest
-difference between the two (the same arithmetic should give the same plans).
-Run: ``python benchmarks/bench_control_step.py [--episodes 6] [--baseline 43bd86b]``.
+Jacobians, Gauss–Newton lifting, lifting the dynamics, Riccati terminal, condensing, OSQP
+solves, rollouts, the round-trip zero), measured by wrapping those functions; and the applied
+torques' largest difference between the two (closed loops: one rounding apart, two episodes can
+part ways; ``tests/test_realtime_plans.py`` compares plans on the same inputs).
+Run: ``python benchmarks/bench_control_step.py [--episodes 6] [--baseline 87457e7]``
+(87457e7: the last commit before the real-time step).
 """
 
 from __future__ import annotations
@@ -112,9 +114,12 @@ def _wrap_parts(controller, spent: dict) -> None:
     wrap(controller.shaping, "identify", "identification")
     wrap(model, "encode", "encoding")
     wrap(model, "decode_with_jacobian", "decoder Jacobians")
+    import vcnode.mpc.condense as condense
+
     for name, label in [("gauss_newton_factors", "Gauss–Newton lifting"), ("riccati_terminal", "Riccati terminal"),
-                        ("condense_factored", "condensing"), ("rollout", "rollouts")]:
+                        ("condense_lifted", "condensing"), ("lift", "lifting the dynamics")]:
         wrap(sqp, name, label)
+    wrap(condense.LiftedDynamics, "rollout", "rollouts")
     wrap(controller.qp, "solve_condensed", "OSQP solves")
     wrap(core, "round_trip_target", "round-trip zero")
 
@@ -142,7 +147,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--baseline", default="43bd86b", help="git revision of the baseline implementation")
+    ap.add_argument("--baseline", default="87457e7", help="git revision of the baseline implementation")
     ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--parts", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()

@@ -101,7 +101,7 @@ def main() -> None:
     from vcnode.models.ensemble import load_predictor
     from vcnode.mpc.cost import decoded_target, factored_weights, gauss_newton_factors, riccati_terminal
     from vcnode.mpc.pendulum import PendulumSwingUp
-    from vcnode.mpc.qp import condense, condense_factored
+    from vcnode.mpc.condense import condense, condense_factored
 
     torch.set_num_threads(1)
     task = PendulumSwingUp()

@@ -59,7 +59,8 @@ def run(variant: str, steps: int, nz: int, horizon: int, seed: int) -> dict[str,
 def run_batched(steps: int, nz: int, horizon: int, seed: int) -> dict[str, np.ndarray]:
     """The controller's path: all problems condensed in one batched call (as E instances of
     one control step), then solved one by one on one warm workspace."""
-    from vcnode.mpc.qp import LatentQP, condense
+    from vcnode.mpc.condense import condense
+    from vcnode.mpc.qp import LatentQP
 
     probs = list(problems(steps, nz, seed))
     rng = np.random.default_rng(seed + 1)

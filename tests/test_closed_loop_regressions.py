@@ -2,10 +2,8 @@
 came from. A rate over several seeds, not one episode, wherever the outcome of one episode
 can turn on the last bits of the arithmetic.
 
-- **The refactor's torques** (``tests/data/latent_mpc_pre_refactor.npz``): 6 instances of
-  ``draw_instances(Pendulum(), 6, seed=4444, 30)`` from both start sets, 200 steps with the
-  energy-pumping excitation, run by the controller of commit 4887723 (before the core/task
-  split) with its defaults; today's core with the pendulum task must apply the same torques.
+- The plans of the controller before the real-time step, on recorded episodes: in
+  ``tests/test_realtime_plans.py``.
 - **A nominal pendulum hanging down** (g 10, m 1, l 1) after open-loop Perlin excitation seeds:
   seed 1 on mujoco-pendulum (single episode), seeds 0–5 through Gymnasium's own Pendulum-v1
   (at least 5 held), seeds 0–11 batched (at least 10 held). With the shipped model all 12
@@ -16,15 +14,12 @@ can turn on the last bits of the arithmetic.
   (with it) holds them nearer upright.
 """
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from vcnode.evaluate.control import ControlEvalConfig, draw_instances, episode_excitation
 from vcnode.mpc.closed_loop import excitation_actions, run_batch, run_env_episode
-from vcnode.mpc.excitation import make_excitation
 from vcnode.mpc.pendulum.success import success_strict
 from vcnode.mpc.tasks import latent_mpc
 from vcnode.systems import get_system
@@ -35,22 +30,10 @@ pytestmark = pytest.mark.closed_loop
 NOMINAL = np.array([[10.0, 1.0, 1.0]])
 DOWN = np.array([[np.pi, 0.0]])
 SWING_SEED = 1
-PRE_REFACTOR = Path(__file__).parent / "data" / "latent_mpc_pre_refactor.npz"
 
 
 def _strict(ep) -> bool:
     return bool(success_strict(ep.theta, ep.state[..., 1])[0])
-
-
-@pytest.mark.parametrize("start", ["gym", "down"])
-def test_the_core_and_pendulum_task_apply_the_pre_refactor_torques(shipped_predictor, start):
-    ref = np.load(PRE_REFACTOR)
-    E = len(ref["params"])
-    ep = run_batch(Pendulum(), ref["params"], ref[f"{start}_state0"], latent_mpc(shipped_predictor), steps=200,
-                   excitation=make_excitation("pump", E, 0, 30), history=30)
-    # the same arithmetic in the same order: equal to the last bit on the machine that wrote the
-    # file; the tolerance allows another CPU's float rounding over the first 60 controlled steps
-    np.testing.assert_allclose(ep.u[:, :90, 0], ref[f"{start}_u"][:, :90], atol=1e-6)
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ from vcnode.models.predictor import Predictor
 from vcnode.mpc.pendulum import PendulumSwingUp
 from vcnode.mpc.pendulum.embedding_shift import embedding_shift_for
 from vcnode.mpc.pendulum.heaviness import identified_gravity_torque
+from vcnode.mpc.qp import QPSettings
 from vcnode.mpc.sqp import rollout
 from vcnode.mpc.tasks import controller_settings, latent_mpc
 from vcnode.systems import get_system
@@ -96,15 +97,16 @@ def test_the_controller_plans_swinging_instances_on_the_moved_embedding(pendulum
 def test_instances_identified_as_heavy_are_shifted_by_the_heavy_fraction(pendulum_windows):
     model, A, B, o, z0, xh, uh, obs = pendulum_windows
     fixed = dict(offset_steps=0, held_integral_gain=0.0, sqp_starts="shifted", swing_torque_scale=1.0)
+    qp = QPSettings(eps_abs=1e-8, eps_rel=1e-8)  # some of these QPs are ill-conditioned: at 1e-6 they end 0.03 N·m apart
     light, heavy = (latent_mpc(model, settings=dict(embedding_shift=s, embedding_shift_heavy_gravity=0.0,
-                                                    **fixed)).act_batch(xh, uh, obs)[1] for s in (0.2, 0.1))
+                                                    **fixed), qp=qp).act_batch(xh, uh, obs)[1] for s in (0.2, 0.1))
     # how the gate weighs them: from the window identified with the heavy fraction
     heavy_shift = embedding_shift_for(model, 0.1, 0.5, 0.9, max_cos=PendulumSwingUp().upright_cos)
     first = model.identify(xh, uh, d_shift=heavy_shift(xh))
     weight = identified_gravity_torque(model, first.A_d, first.B_d, first.o_d)
     threshold = float(np.median(weight))
     gated = latent_mpc(model, settings=dict(embedding_shift=0.2, embedding_shift_heavy=0.1,
-                                            embedding_shift_heavy_gravity=threshold, **fixed))
+                                            embedding_shift_heavy_gravity=threshold, **fixed), qp=qp)
     _, info = gated.act_batch(xh, uh, obs)
     np.testing.assert_allclose(gated.shaping.weight, weight, rtol=1e-5)
     is_heavy = weight >= threshold

@@ -16,7 +16,7 @@ from vcnode.mpc.pendulum.success import success_cadm, success_strict
 pytestmark = pytest.mark.cli
 
 CLI = [sys.executable, "-m", "app.cli", "evaluate", "control"]
-METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "model_failures", "n"}
+METRICS = {"success_cadm", "success_strict", "return_mean", "return_std", "safe_action_rate", "model_failures", "budget_cuts", "n"}
 LATENCY = {"identify_single", "identify_batched_per_instance", "qp", "qp_solve", "total_single"}
 
 
@@ -86,6 +86,7 @@ def test_evaluate_control_json_has_the_documented_keys(tmp_path):
 
     assert out["controller"] == json.loads(json.dumps({**asdict(LatentMPCConfig()), **asdict(PendulumSwingUp())}))
     assert out["results"]["gym"]["vcnode"]["model_failures"] == 0
+    assert out["results"]["gym"]["vcnode"]["budget_cuts"] == 0  # no time budget by default
 
 
 def test_mpc_options_reach_the_controller_and_are_recorded(tmp_path):

@@ -74,7 +74,9 @@ def test_further_starts_only_away_from_upright(pendulum_windows):
     assert single.solved.all() and everywhere.solved.all() and away.solved.all()
     allowed = obs[:, 0] <= fixed["upright_cos"]
     assert allowed.any() and not allowed.all()
-    np.testing.assert_array_equal(away.plan[~allowed], single.plan[~allowed])
+    # the instances that may not explore plan as with one start, to the float32 rounding of a decoder call
+    # over a batch of different size (all starts run as one batch)
+    np.testing.assert_allclose(away.plan[~allowed], single.plan[~allowed], atol=1e-4)
     # the same choice among the same starts where allowed, while plans from different starts differ by N·m
     ctrl = latent_mpc(model, settings=dict(sqp_starts="shifted", **fixed))
     target = np.broadcast_to(ctrl.zero, (len(A), 2))

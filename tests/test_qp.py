@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from vcnode.mpc.qp import LatentQP, condense
+from vcnode.mpc.condense import condense
+from vcnode.mpc.qp import LatentQP
 
 H = 24
 
@@ -200,7 +201,7 @@ def test_factored_condense_equals_the_dense_one(nu, p):
     """Stage weights J_kᵀJ_k + ρ_k I given as factors condense to the same P, q, Γ and free
     trajectory as the dense recursion, for a batch with per-instance systems."""
     from vcnode.mpc.cost import factored_weights
-    from vcnode.mpc.qp import condense_factored
+    from vcnode.mpc.condense import condense_factored
 
     rng = np.random.default_rng(11)
     E, nz = 3, 6

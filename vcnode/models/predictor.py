@@ -22,6 +22,7 @@ from torch.func import jacrev, vmap
 from vcnode.models.base import identification_of
 from vcnode.models.checkpoint import Loaded, load_checkpoint, normalizers_from_dict
 from vcnode.models.layers import MLP
+from vcnode.models.numpy_mlp import numpy_copy
 
 
 @dataclass
@@ -53,6 +54,9 @@ class Predictor:
         self.dt = loaded.dt
         #: where the embedding sits held and swinging, if the checkpoint has it (:mod:`vcnode.models.embedding_calibration`)
         self.embedding_calibration = loaded.embedding_calibration
+        # numpy copies of MLP encoders and decoders for encode/decode (see vcnode.models.numpy_mlp); None: torch
+        self._encoder_np = numpy_copy(getattr(self.model, "encoder", None), self.model.encode)
+        self._decoder_np = numpy_copy(getattr(self.model, "decoder", None), self.model.decode)
 
     @classmethod
     def load(cls, directory) -> "Predictor":
@@ -137,7 +141,10 @@ class Predictor:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim < 1 or x.shape[-1] != self.obs_dim:
             raise ValueError(f"x must end with an axis of size {self.obs_dim}; got {x.shape}")
-        return self.model.encode(torch.as_tensor(self.x_norm.transform(x), dtype=torch.float32)).numpy()
+        xn = np.asarray(self.x_norm.transform(x), dtype=np.float32)
+        if self._encoder_np is not None:
+            return self._encoder_np(xn.reshape(-1, self.obs_dim)).reshape(*x.shape[:-1], self.latent_dim)
+        return self.model.encode(torch.as_tensor(xn)).numpy()
 
     def _z(self, z: np.ndarray) -> torch.Tensor:
         z = np.asarray(z, dtype=np.float32)
@@ -148,7 +155,12 @@ class Predictor:
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
         """Latents ``(..., nz)`` -> raw states ``(..., dx)``."""
-        out = self.model.decode(self._z(z)).numpy().astype(np.float64)
+        zt = self._z(z)
+        if self._decoder_np is not None:
+            out = self._decoder_np(zt.numpy().reshape(-1, self.latent_dim)).reshape(*zt.shape[:-1], self.obs_dim)
+        else:
+            out = self.model.decode(zt).numpy()
+        out = out.astype(np.float64)
         return self.x_norm.inverse(out).astype(np.float32)
 
     @torch.no_grad()
@@ -160,13 +172,15 @@ class Predictor:
         lead = zt.shape[:-1]
         flat = zt.reshape(-1, self.latent_dim)
         decoder = getattr(self.model, "decoder", None)
-        if isinstance(decoder, MLP):
-            out, jac = decoder.value_and_jacobian(flat)  # (M, dx), (M, dx, nz)
+        if self._decoder_np is not None:
+            out, jac = self._decoder_np.value_and_jacobian(flat.numpy())  # (M, dx), (M, dx, nz)
+        elif isinstance(decoder, MLP):
+            out, jac = (t.numpy() for t in decoder.value_and_jacobian(flat))
         else:
-            out, jac = self.model.decode(flat), vmap(jacrev(self.model.decode))(flat)
-        x = self.x_norm.inverse(out.numpy().astype(np.float64)).astype(np.float32)
-        scale = torch.as_tensor(self.x_norm.scale, dtype=torch.float32).unsqueeze(-1)
-        jac = (jac * scale).reshape(*lead, self.obs_dim, self.latent_dim).numpy()
+            out, jac = self.model.decode(flat).numpy(), vmap(jacrev(self.model.decode))(flat).numpy()
+        x = self.x_norm.inverse(out.astype(np.float64)).astype(np.float32)
+        scale = np.asarray(self.x_norm.scale, dtype=np.float32)[:, None]
+        jac = (jac * scale).reshape(*lead, self.obs_dim, self.latent_dim)
         return x.reshape(*lead, self.obs_dim), jac
 
     def decoder_jacobian(self, z: np.ndarray) -> np.ndarray:

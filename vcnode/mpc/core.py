@@ -15,14 +15,19 @@ At every control step, for each of ``E`` instances of a task (:class:`vcnode.mpc
 3. **Lift** ``z_0 = encode(x)`` and **plan** by SQP (:class:`vcnode.mpc.sqp.SQPPlanner`):
    ``sqp_iterations`` rounds of Gauss–Newton lifting of the task's stage cost along the plan,
    the Riccati terminal over ``2^terminal_doublings`` steps, and the condensed QP on one OSQP
-   workspace (set up once, warm-started), from the shifted previous plan and, for the
-   instances the task lets explore, from the constant plans in ``sqp_starts``.
+   workspace (set up once, warm-started from each instance's own plan and duals), from the
+   shifted previous plan and, for the instances the task lets explore, from the constant plans
+   in ``sqp_starts``, all starts in one batch.
+   With ``time_budget_ms`` the step stops planning when the next round would not fit in it
+   and keeps the plans found so far (counted in :attr:`LatentMPC.budget_cuts`).
 4. **Apply** the first control; where a QP fails the instance takes the safe plan (its
    previous plan shifted), so repeated failures keep shifting it.
 
 The task's shaping hooks (:class:`vcnode.mpc.task.Shaping`) may adjust the identification and
 the planned system, add a terminal term, pick who explores and filter the applied action.
-Sizes, bounds and costs come from the task; the core reads no observation index.
+Sizes, bounds and costs come from the task; the core reads no observation index. A step
+runs with one BLAS thread: its matrices are small, and on a busy machine BLAS's worker threads
+only wait for cores (a 72-row decoder Jacobian once took 140 ms instead of 0.6).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from vcnode.mpc.cost import decoded_target, round_trip_target
 from vcnode.mpc.qp import LatentQP, QPSettings
@@ -73,15 +79,17 @@ class LatentMPCConfig:
     min_excitation: float = 0.1
     #: offset-free correction from this many observed transitions in the near-target region (0: off)
     offset_steps: int = 5
-    #: instances condensed together (memory: chunk · (H·nz)·(H·nu) floats)
+    #: instances condensed together (memory: chunk · starts · (H·nz)·(H·nu) floats)
     chunk: int = 512
+    #: wall-clock budget of one step in ms (0: none); off by default, since with it a plan depends on the machine's speed
+    time_budget_ms: float = 0.0
     qp: QPSettings = field(default_factory=QPSettings)
 
     def __post_init__(self) -> None:
         for name in ("horizon", "history", "sqp_iterations", "chunk"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        for name in ("ridge", "terminal_doublings", "min_excitation", "offset_steps"):
+        for name in ("ridge", "terminal_doublings", "min_excitation", "offset_steps", "time_budget_ms"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and at least 0, got {value}")
@@ -97,7 +105,8 @@ class StepInfo:
     mean time of one OSQP solve (NaN where none ran), s; ``solved``, ``used_safe_action (E,)``;
     ``status`` E strings; ``plan (E, H, nu)``; ``z_pred (E, H, nz)`` predicted z_1..z_H;
     ``reused_model (E,)``: kept model used (uninformative window); ``model_error``: the guarded
-    model call's error this step, or None."""
+    model call's error this step, or None; ``budget_cut (E,)``: the time budget left out a
+    round or the multi-start comparison of the instance."""
 
     identify_s: float
     qp_s: np.ndarray
@@ -109,6 +118,7 @@ class StepInfo:
     z_pred: np.ndarray
     reused_model: np.ndarray
     model_error: str | None = None
+    budget_cut: np.ndarray | None = None
 
 
 def context_excitation(obs_history: np.ndarray, u_history: np.ndarray) -> np.ndarray:
@@ -130,7 +140,11 @@ class LatentMPC:
     name = "vcnode"
     needs_history = True
 
-    def __init__(self, model: IdentifyingModel, task: Task, config: LatentMPCConfig | None = None) -> None:
+    def __init__(self, model: IdentifyingModel, task: Task, config: LatentMPCConfig | None = None,
+                 warm_up: bool = True) -> None:
+        """``warm_up``: run one step on a still window at the task's target and forget it, so
+        that the first real step pays none of the one-off costs (OSQP's setup, torch's and
+        BLAS's first calls), as a real-time loop needs."""
         self.model, self.task = model, task
         self.config = cfg = config or LatentMPCConfig()
         self.nz, self.nu = int(model.latent_dim), int(task.act_dim)
@@ -141,13 +155,23 @@ class LatentMPC:
         #: (p,) the residual's zero away from the target (:func:`vcnode.mpc.cost.decoded_target`)
         self.zero = decoded_target(model, task)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
+        self.duals: np.ndarray | None = None  # (E, H·nu) OSQP duals of those plans, NaN = none
         self.models: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kept (A, B, o)
         #: steps on which the guarded model call failed (every instance then took the safe action)
         self.model_failures = 0
+        #: steps on which the time budget cut some instance's planning short
+        self.budget_cuts = 0
+        self._blas = ThreadpoolController()
+        if warm_up:
+            x = np.broadcast_to(np.asarray(task.target, dtype=np.float64), (1, cfg.history + 1, len(task.target)))
+            self.act_batch(x[:, :-1], np.zeros((1, cfg.history, self.nu)), x[:, -1])
+            self.reset()
+            self.model_failures = self.budget_cuts = 0
 
     def reset(self, n: int | None = None) -> None:
         """Forget previous plans and kept models (start of new episodes)."""
         self.plans = None if n is None else np.full((n, self.config.horizon, self.nu), np.nan)
+        self.duals = None
         self.models = None
         self.shaping.reset(n)
 
@@ -156,6 +180,10 @@ class LatentMPC:
         """First controls ``(E, nu)`` for the windows ``obs_history (E, N, dx)``, ``u_history
         (E, N, nu)`` (``u_history[:, k]`` applied at ``obs_history[:, k]``) and the current
         ``obs (E, dx)``, raw units. Raises ``ValueError`` for mismatched shapes only."""
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._act_batch(obs_history, u_history, obs)
+
+    def _act_batch(self, obs_history, u_history, obs) -> tuple[np.ndarray, StepInfo]:
         cfg, task = self.config, self.task
         H, nz, nu = cfg.horizon, self.nz, self.nu
         obs = np.asarray(obs, dtype=np.float64)
@@ -166,6 +194,10 @@ class LatentMPC:
             raise ValueError(f"expected obs_history (E,N,dx), u_history (E,N,du) with E={E}; got {xh.shape}, {uh.shape}")
         if self.plans is None or len(self.plans) != E:
             self.plans = np.full((E, H, nu), np.nan)
+        if self.duals is None or len(self.duals) != E:
+            self.duals = np.full((E, H * nu), np.nan)
+        duals = np.full((E, H * nu), np.nan)
+        cut = np.zeros(E, dtype=bool)
         plans = np.empty((E, H, nu))
         z_pred = np.full((E, H, nz), np.nan)
         qp_s, osqp_s, n_solves = np.zeros(E), np.zeros(E), np.zeros(E)
@@ -173,6 +205,7 @@ class LatentMPC:
         status = ["not_run"] * E
 
         t0 = time.perf_counter()
+        deadline = self.planner.clock() + cfg.time_budget_ms / 1e3 if cfg.time_budget_ms > 0 else None
         # non-finite inputs never reach the model: their system stays NaN and they take the safe action
         ok = _finite(xh, uh, obs)
         A, B = np.full((E, nz, nz), np.nan), np.full((E, nz, nu), np.nan)
@@ -218,19 +251,22 @@ class LatentMPC:
                 prev = [self._previous(i) for i in range(sl.start, sl.stop)]
                 shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
                 qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
+                shifted_duals = np.concatenate([self.duals[sl, nu:], self.duals[sl, -nu:]], axis=1)
                 best = self.planner.plan(Ac, Bc, oc, zc, zero[sl], shifted, prev, finite, explore=explore[sl],
-                                         terminal=None if terminal is None else terminal.take(sl))
-                plans[sl], solved[sl], status[sl] = best.u, best.solved, best.status
+                                         terminal=None if terminal is None else terminal.take(sl),
+                                         duals=shifted_duals, deadline=deadline)
+                plans[sl], solved[sl], status[sl], duals[sl], cut[sl] = best.u, best.solved, best.status, best.dual, best.cut
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s
                 n_solves[sl] += best.n_solves
             plans[:, 0] = self.shaping.filter_action(plans[:, 0], obs)
             z_pred = rollout(A, B, o, z0, plans)
-        self.plans = plans
+        self.plans, self.duals = plans, duals
+        self.budget_cuts += int(cut.any())
         info = StepInfo(identify_s=identify_s, qp_s=qp_s,
                         solve_s=np.where(n_solves > 0, osqp_s / np.maximum(n_solves, 1), np.nan),
                         solved=solved, used_safe_action=~solved, status=status, plan=plans, z_pred=z_pred,
-                        reused_model=reused, model_error=error)
+                        reused_model=reused, model_error=error, budget_cut=cut)
         return plans[:, 0, :].copy(), info
 
     def act(self, obs_history: np.ndarray, u_history: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, dict]:

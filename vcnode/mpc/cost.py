@@ -87,7 +87,7 @@ def riccati_terminal(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndar
     non-finite or exceeds ``max_ratio · ‖Q‖`` get ``Qf = Q``."""
     A = np.asarray(A_d, dtype=np.float64)
     B = np.asarray(B_d, dtype=np.float64)
-    E, nz, _ = B.shape
+    E, nz, nu = B.shape
     Qb = np.broadcast_to(np.asarray(Q, dtype=np.float64), (E, nz, nz))
     R = np.asarray(R, dtype=np.float64)
     X = Qb.copy()
@@ -96,8 +96,9 @@ def riccati_terminal(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndar
         for _ in range(2 ** max(doublings, 0) - 1):
             XA = X @ A
             BtXA = Bt @ XA  # (E, nu, nz)
-            gain = np.linalg.solve(R + Bt @ (X @ B), BtXA)
-            X = Qb + At @ XA - np.einsum("eai,eaj->eij", BtXA, gain)
+            S = R + Bt @ (X @ B)
+            gain = BtXA / S if nu == 1 else np.linalg.solve(S, BtXA)  # one control: a division, no LAPACK call
+            X = Qb + At @ XA - BtXA.transpose(0, 2, 1) @ gain
         X = 0.5 * (X + X.transpose(0, 2, 1))
     norm_q = np.linalg.norm(Qb, axis=(1, 2))
     bad = ~np.all(np.isfinite(X), axis=(1, 2))

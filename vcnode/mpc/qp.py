@@ -8,7 +8,7 @@ Problem (one instance; latent dimension ``nz``, ``nu`` controls, horizon ``H``):
             u_low  ≤ u_k ≤ u_high                 k = 0 … H-1
             z_low  ≤ z_k ≤ z_high  (optional)     k = 1 … H
 
-Condensed form: the states are eliminated, ``Z = [z_1 … z_H] = Γ U + free``, with
+Condensed form (:mod:`vcnode.mpc.condense`): the states are eliminated, ``Z = [z_1 … z_H] = Γ U + free``, with
 ``free = Φ z_0 + Ω`` (the trajectory under zero control) and ``Γ`` block lower triangular
 (``Γ[k-1, j] = A^{k-1-j} B`` for ``j < k``). The decision vector is ``U = [u_0 … u_{H-1}]``
 (``H·nu`` numbers); OSQP sees ``½ Uᵀ P U + qᵀ U`` with
@@ -20,7 +20,9 @@ The constant term ``(z_0 - z_ref)ᵀ Q (z_0 - z_ref)`` is left out: it does not 
 
 One OSQP workspace is set up per structure (``nz, nu, H`` and whether state bounds are
 used) and afterwards only its values are updated (``Px``, ``q``, ``Ax``, ``l``, ``u``) and
-warm-started with the previous plan shifted by one step.
+warm-started with the previous plan shifted by one step and, where the caller keeps them per
+instance (``warm_dual``), that instance's own duals, so a solve does not depend on which
+instance the shared workspace solved before it.
 
 Failure handling (never raises into the control loop): non-finite inputs, ``l > u``, or any
 OSQP status other than ``OSQP_SOLVED`` give ``solved=False``, ``used_safe_action=True`` and
@@ -36,6 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 import osqp
 import scipy.sparse as sp
+
+from vcnode.mpc.condense import condense
 
 
 @dataclass(frozen=True)
@@ -71,174 +75,8 @@ class QPSolution:
     solve_time_s: float
     iterations: int = 0
     objective: float = float("nan")
-
-
-@dataclass
-class CondensedQP:
-    """Condensed matrices for a batch of ``E`` instances (see module docstring).
-
-    ``P`` (E, H·nu, H·nu), ``q`` (E, H·nu), ``gamma`` (E, H·nz, H·nu) or None,
-    ``free`` (E, H·nz): latent trajectory z_1..z_H under zero control."""
-
-    P: np.ndarray
-    q: np.ndarray
-    gamma: np.ndarray | None
-    free: np.ndarray
-
-
-def condense(
-    A_d: np.ndarray,
-    B_d: np.ndarray,
-    o_d: np.ndarray,
-    z0: np.ndarray,
-    z_ref: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    Qf: np.ndarray,
-    horizon: int,
-    with_gamma: bool = True,
-) -> CondensedQP:
-    """Condense the latent MPC problem for a batch of instances.
-
-    Shapes: ``A_d (E,nz,nz)``, ``B_d (E,nz,nu)``, ``o_d (E,nz)``, ``z0 (E,nz)``,
-    ``z_ref`` ``(nz,)``, ``(E,nz)`` or per step ``(E,H,nz)`` (targets of z_1..z_H),
-    ``Q`` ``(nz,nz)``, ``(E,nz,nz)`` or per step ``(E,H,nz,nz)`` (weights of z_1..z_H; the
-    last step always uses ``Qf``), ``Qf`` ``(E,nz,nz)`` or ``(nz,nz)``, ``R`` ``(E,nu,nu)`` or
-    ``(nu,nu)``. Float64 throughout.
-
-    ``P`` and ``q`` come from a backward recursion instead of forming ``Γᵀ Q̄ Γ``: with
-    ``L_{H-1} = Qf``, ``L_j = Q + Aᵀ L_{j+1} A`` and ``m_{H-1} = Qf e_{H-1}``,
-    ``m_j = Q e_j + Aᵀ m_{j+1}`` (``e_k = free_k - z_ref``), block ``(i, j ≤ …)`` is
-    ``P_ij = 2 (A^{j-i} B)ᵀ L_j B`` for ``i ≤ j`` and ``q_j = 2 Bᵀ m_j``. ``gamma`` (needed
-    only for state bounds) is built when ``with_gamma``, else it is ``None``."""
-    A = np.asarray(A_d, dtype=np.float64)
-    B = np.asarray(B_d, dtype=np.float64)
-    E, nz, nu = B.shape
-    H = horizon
-    o = np.asarray(o_d, dtype=np.float64).reshape(E, nz)
-    z0 = np.asarray(z0, dtype=np.float64).reshape(E, nz)
-    zr = np.asarray(z_ref, dtype=np.float64)
-    zr = zr if zr.ndim == 3 else np.broadcast_to(zr.reshape(-1, nz)[:, None, :], (E, H, nz))
-    Q = np.asarray(Q, dtype=np.float64)
-    Qk = Q if Q.ndim == 4 else np.broadcast_to(Q.reshape(-1, nz, nz)[:, None], (E, H, nz, nz))
-    Qf = np.broadcast_to(np.asarray(Qf, dtype=np.float64), (E, nz, nz))
-    R = np.broadcast_to(np.asarray(R, dtype=np.float64), (E, nu, nu))
-
-    AkB, free = _powers_and_free(A, B, o, z0, H)
-    err = free - zr
-
-    # backward recursion: LB[j] = L_j B, m[j]
-    At = A.transpose(0, 2, 1)
-    LB = np.empty((E, H, nz, nu))
-    m = np.empty((E, H, nz))
-    L = np.array(Qf)
-    mj = (Qf @ err[:, H - 1, :, None])[:, :, 0]
-    for j in range(H - 1, -1, -1):
-        if j < H - 1:
-            L = Qk[:, j] + At @ L @ A
-            mj = (Qk[:, j] @ err[:, j, :, None])[:, :, 0] + (At @ mj[:, :, None])[:, :, 0]
-        LB[:, j] = L @ B
-        m[:, j] = mj
-    # C[d, j] = (A^d B)ᵀ L_j B for all d, j;  P_ij = C[j - i, j] for i ≤ j
-    C = np.einsum("edna,ejnb->edjab", AkB, LB)
-    ii, jj = np.triu_indices(H)
-    blocks = C[:, jj - ii, jj]  # (E, n_pairs, nu, nu)
-    P4 = np.zeros((E, H, H, nu, nu))
-    P4[:, ii, jj] = blocks
-    P4[:, jj, ii] = blocks.transpose(0, 1, 3, 2)
-    P4[:, np.arange(H), np.arange(H)] += R[:, None]
-    P = 2.0 * P4.transpose(0, 1, 3, 2, 4).reshape(E, H * nu, H * nu)
-    P = 0.5 * (P + P.transpose(0, 2, 1))
-    q = 2.0 * np.einsum("ena,ejn->eja", B, m).reshape(E, H * nu)
-
-    gamma = _gamma(AkB) if with_gamma else None
-    return CondensedQP(P=P, q=q, gamma=gamma, free=free.reshape(E, H * nz))
-
-
-def condense_factored(
-    A_d: np.ndarray,
-    B_d: np.ndarray,
-    o_d: np.ndarray,
-    z0: np.ndarray,
-    z_ref: np.ndarray,
-    J: np.ndarray,
-    rho: np.ndarray,
-    R: np.ndarray,
-    Qf: np.ndarray,
-    horizon: int,
-    with_gamma: bool = True,
-) -> CondensedQP:
-    """:func:`condense` for stage weights given by low-rank factors, ``Q_k = J_kᵀ J_k + ρ_k I``
-    (``J (E,H,p,nz)``, ``ρ (E,H)`` for z_1..z_H, the last step using ``Qf (E,nz,nz)`` instead;
-    ``z_ref (E,H,nz)``; the Gauss–Newton cost of :func:`vcnode.mpc.cost.gauss_newton_factors`
-    has p = 2). Same problem, same result to rounding. With ``e_k = free_k - z_ref,k``
-    (0-based stages, ``K = H - 1`` the terminal one)
-
-        P / 2 = R̄ + Σ_{k<K} [(J_k Γ_k)ᵀ (J_k Γ_k) + ρ_k Γ_kᵀ Γ_k] + Γ_Kᵀ Qf Γ_K
-        q / 2 = Σ_{k<K} [(J_k Γ_k)ᵀ J_k e_k + ρ_k Γ_kᵀ e_k] + Γ_Kᵀ Qf e_K
-
-    summed stage by stage as ``Γ_kᵀ Q_k Γ_k`` with ``Γ_k = [A^k B … B]`` the block row of
-    z_{k+1}, so no ``Q_k`` is formed and the work per instance grows as ``H³ nz`` (thin
-    products) instead of the dense recursion's ``H nz³``."""
-    A = np.asarray(A_d, dtype=np.float64)
-    B = np.asarray(B_d, dtype=np.float64)
-    E, nz, nu = B.shape
-    H, K = horizon, horizon - 1
-    o = np.asarray(o_d, dtype=np.float64).reshape(E, nz)
-    z0 = np.asarray(z0, dtype=np.float64).reshape(E, nz)
-    zr = np.broadcast_to(np.asarray(z_ref, dtype=np.float64), (E, H, nz))
-    J = np.asarray(J, dtype=np.float64)
-    rho = np.asarray(rho, dtype=np.float64)
-    Qf = np.broadcast_to(np.asarray(Qf, dtype=np.float64), (E, nz, nz))
-    R = np.broadcast_to(np.asarray(R, dtype=np.float64), (E, nu, nu))
-
-    AkB, free = _powers_and_free(A, B, o, z0, H)  # AkB[:, d] = A^d B
-    err = free - zr
-    P = np.einsum("ij,eab->eiajb", np.eye(H), R).reshape(E, H * nu, H * nu)  # R̄ = blkdiag(R … R)
-    q = np.zeros((E, H * nu, 1))
-    for k in range(H):
-        c = (k + 1) * nu  # z_{k+1} depends on u_0 … u_k
-        G = AkB[:, k::-1].transpose(0, 2, 1, 3).reshape(E, nz, c)  # Γ_k (E, nz, c)
-        Gt, e = G.transpose(0, 2, 1), err[:, k, :, None]
-        if k < K:
-            JG = J[:, k] @ G  # (E, p, c)
-            JGt, r = JG.transpose(0, 2, 1), rho[:, k, None, None]
-            P[:, :c, :c] += JGt @ JG + r * (Gt @ G)
-            q[:, :c] += JGt @ (J[:, k] @ e) + r * (Gt @ e)
-        else:
-            QG = Qf @ G
-            P[:, :c, :c] += Gt @ QG
-            q[:, :c] += QG.transpose(0, 2, 1) @ e
-    P = 2.0 * P
-    P = 0.5 * (P + P.transpose(0, 2, 1))
-    gamma = _gamma(AkB) if with_gamma else None
-    return CondensedQP(P=P, q=2.0 * q[:, :, 0], gamma=gamma, free=free.reshape(E, H * nz))
-
-
-def _powers_and_free(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, H: int):
-    """``AkB (E,H,nz,nu)`` with ``AkB[:, k] = A^k B`` and ``free (E,H,nz)``, the latents
-    z_1..z_H under zero control, k = 0 … H-1."""
-    E, nz, nu = B.shape
-    AkB = np.empty((E, H, nz, nu))
-    free = np.empty((E, H, nz))
-    AkB[:, 0] = B
-    z = z0[:, :, None]
-    for k in range(H):
-        z = A @ z + o[:, :, None]
-        free[:, k] = z[:, :, 0]
-        if k > 0:
-            AkB[:, k] = A @ AkB[:, k - 1]
-    return AkB, free
-
-
-def _gamma(AkB: np.ndarray) -> np.ndarray:
-    """The condensed input matrix ``Γ (E, H·nz, H·nu)``: row block i is z_{i+1},
-    ``Γ[i, j] = A^{i-j} B`` for ``j ≤ i``, from ``AkB (E,H,nz,nu)``."""
-    E, H, nz, nu = AkB.shape
-    g = np.zeros((E, H, nz, H, nu))
-    for i in range(H):
-        g[:, i, :, : i + 1, :] = AkB[:, i::-1].transpose(0, 2, 1, 3)
-    return g.reshape(E, H * nz, H * nu)
+    #: OSQP's duals (H·nu,) of a solved problem, else None
+    dual: np.ndarray | None = None
 
 
 def _upper_pattern(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -358,12 +196,14 @@ class LatentQP:
         warm_plan: np.ndarray | None = None,
         previous_plan: np.ndarray | None = None,
         t0: float | None = None,
+        warm_dual: np.ndarray | None = None,
     ) -> QPSolution:
         """Solve an already condensed instance (``P (n,n)``, ``q (n,)``, ``gamma (H·nz, n)``
         or None (then no state bounds and no predicted ``z``), ``free (H·nz,)``, see
         :func:`condense`). Uses :attr:`last_plan` for the warm start and
         safe plan unless ``warm_plan``/``previous_plan`` (H, nu) are given (the batched
-        controller keeps one per instance). ``z`` of the result holds only ``free``-based
+        controller keeps one per instance); ``warm_dual (n_constraints,)``: the duals to start
+        from (zeros where NaN) instead of the workspace's last ones. ``z`` of the result holds only ``free``-based
         predictions z_1..z_H prefixed by NaN for z_0 (callers with z_0 fill it). Never raises."""
         t0 = time.perf_counter() if t0 is None else t0
         H, nz, nu = self.horizon, self.nz, self.nu
@@ -395,7 +235,9 @@ class LatentQP:
                 ws.solver.update(Px=Px, q=q)
             warm = self.safe_plan(prev) if warm_plan is None else warm_plan
             y = self._last_dual.get(state_bounds)
-            if y is not None and previous_plan is None:
+            if warm_dual is not None:
+                ws.solver.warm_start(x=warm.reshape(-1), y=np.nan_to_num(np.asarray(warm_dual, dtype=np.float64)))
+            elif y is not None and previous_plan is None:
                 ws.solver.warm_start(x=warm.reshape(-1), y=y)
             else:
                 ws.solver.warm_start(x=warm.reshape(-1))
@@ -422,6 +264,7 @@ class LatentQP:
             solve_time_s=time.perf_counter() - t0,
             iterations=int(res.info.iter),
             objective=float(res.info.obj_val),
+            dual=np.asarray(res.y, dtype=np.float64).copy(),
         )
 
     # ----------------------------------------------------------------- private
@@ -499,4 +342,4 @@ class LatentQP:
         return z
 
 
-__all__ = ["CondensedQP", "LatentQP", "QPSettings", "QPSolution", "condense"]
+__all__ = ["LatentQP", "QPSettings", "QPSolution"]

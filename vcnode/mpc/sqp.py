@@ -5,8 +5,9 @@ One SQP (:meth:`SQPPlanner.sqp`) is ``iterations`` rounds of: roll the model out
 current plan, linearise the task's residual through the decoder there (Gauss–Newton,
 :func:`vcnode.mpc.cost.gauss_newton_factors`) with the Riccati terminal (plus a task's scalar
 terminal term, :func:`vcnode.mpc.cost.add_scalar_terminal`), condense
-(:func:`vcnode.mpc.qp.condense_factored`) and solve the QP with OSQP; each round after the first
-re-linearises along the previous round's plan.
+(:func:`vcnode.mpc.condense.condense_lifted`) and solve the QP with OSQP; each round after the
+first re-linearises along the previous round's plan. The dynamics are lifted once per chunk
+(:func:`vcnode.mpc.condense.lift`): every round and start shares ``A, B, o, z_0``.
 
 **Multi-start** (:meth:`SQPPlanner.plan`): the latent dynamics are linear and each QP convex,
 but the decoded cost is not, so the answer depends on the plan the SQP starts from. The first
@@ -14,11 +15,16 @@ start is always the previous plan shifted by one step; ``"high"``, ``"low"`` and
 the constant plans at the upper bound, lower bound and zero. For the instances that explore,
 every start runs all iterations and the plan of least planned cost
 (:meth:`SQPPlanner.plan_cost`: what the QP minimises, at the plan's own linearisation) wins;
-ties keep the earlier start.
+ties keep the earlier start. All starts of a chunk run as one batch of rows (one decoder call
+and one condensing per round), each row warm-started from its own OSQP duals.
+
+**Deadline**: with ``deadline`` (a ``time.perf_counter()`` value) a round starts only if the
+last round's duration still fits before it; the rows then keep their latest plans (after no
+round: the safe plan), and the multi-start comparison is skipped when it would not fit.
 
 Shapes: a chunk of ``e`` instances, horizon ``H``, latent size ``nz``, ``nu`` controls;
 ``A (e,nz,nz)``, ``B (e,nz,nu)``, ``o (e,nz)``, ``z0 (e,nz)``, plans ``(e,H,nu)`` in raw
-control units, the residual's zero ``zero (e,p)``.
+control units, the residual's zero ``zero (e,p)``, OSQP duals ``(e,H·nu)`` (NaN: none).
 """
 
 from __future__ import annotations
@@ -28,12 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vcnode.mpc.condense import LiftedDynamics, condense_lifted, lift
 from vcnode.mpc.cost import add_scalar_terminal, factored_weights, gauss_newton_factors, riccati_terminal
-from vcnode.mpc.qp import LatentQP, condense_factored
+from vcnode.mpc.qp import LatentQP
 from vcnode.mpc.task import Task, TerminalTerm
 
 #: names of the plans an SQP can start from
 SQP_STARTS = ("shifted", "high", "low", "zero")
+#: status of a row that the deadline stopped before its first round
+OUT_OF_TIME = "time_budget: no round fitted before the deadline"
 
 
 def check_starts(starts: str) -> tuple[str, ...]:
@@ -50,7 +59,9 @@ def check_starts(starts: str) -> tuple[str, ...]:
 class ChunkPlan:
     """The planning result for a chunk: plans ``u (e,H,nu)``, ``solved (e,)``, solver
     ``status``, planning seconds ``qp_s (e,)`` (each instance's share of the batched work
-    plus its own solves), summed OSQP seconds ``osqp_s (e,)`` and solve counts ``n_solves (e,)``."""
+    plus its own solves), summed OSQP seconds ``osqp_s (e,)``, solve counts ``n_solves (e,)``,
+    the plans' OSQP duals ``dual (e,H·nu)`` (NaN where unsolved) and ``cut``: whether the
+    deadline left out a round or the multi-start comparison."""
 
     u: np.ndarray
     solved: np.ndarray
@@ -58,6 +69,8 @@ class ChunkPlan:
     qp_s: np.ndarray
     osqp_s: np.ndarray
     n_solves: np.ndarray
+    dual: np.ndarray
+    cut: bool = False
 
 
 def rollout(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -88,55 +101,83 @@ class SQPPlanner:
         self.iterations, self.starts = int(iterations), check_starts(starts)
         self.ridge, self.terminal_doublings = float(ridge), int(terminal_doublings)
         self.R = np.asarray(task.control_weight, dtype=np.float64)
+        #: seconds per row of the last first round (the deadline's estimate before a step's first round)
+        self.round_s_per_row = 0.0
+        #: the clock deadlines are read on (seconds)
+        self.clock = time.perf_counter
 
-    def plan(self, A, B, o, z0, zero, shifted, prev, finite, explore=None,
-             terminal: TerminalTerm | None = None) -> ChunkPlan:
+    def plan(self, A, B, o, z0, zero, shifted, prev, finite, explore=None, terminal: TerminalTerm | None = None,
+             duals: np.ndarray | None = None, deadline: float | None = None) -> ChunkPlan:
         """The SQP from ``shifted`` (the previous plans shifted by one step) and, for the
         instances ``explore (e,)`` (default all), from each further start; per instance the
         cheapest solved plan. ``prev``: each instance's previous plan or None; ``finite (e,)``:
-        instances whose model and state are finite (the others get the safe plan). Times and
-        solve counts are summed over all starts."""
-        best = self.sqp(A, B, o, z0, zero, shifted, prev, finite, terminal)
-        idx = np.arange(len(A)) if explore is None else np.flatnonzero(explore)
-        if len(self.starts) == 1 or idx.size == 0:
-            return best
-        constant = {"high": self.qp.u_high, "low": self.qp.u_low, "zero": np.zeros(self.qp.nu)}
-        sub = (A[idx], B[idx], o[idx], z0[idx], zero[idx])
-        sub_term = None if terminal is None else terminal.take(idx)
+        instances whose model and state are finite (the others get the safe plan); ``duals``:
+        each instance's duals to warm-start its shifted plan from. Times and solve counts are
+        summed over all starts."""
+        e, (H, nu) = len(A), shifted.shape[1:]
         tc = time.perf_counter()
-        best_cost = np.where(best.solved[idx], self.plan_cost(*sub[:4], best.u[idx], sub[4], sub_term), np.inf)
-        best.qp_s[idx] += (time.perf_counter() - tc) / idx.size
-        for name in self.starts[1:]:
-            start = np.broadcast_to(constant[name], shifted[idx].shape).copy()
-            cand = self.sqp(*sub, start, [prev[i] for i in idx], finite[idx], sub_term)
-            tc = time.perf_counter()
-            cost = np.where(cand.solved, self.plan_cost(*sub[:4], cand.u, sub[4], sub_term), np.inf)
-            better = cost < best_cost  # NaN and ties keep the earlier start
-            rows = idx[better]
-            best.u[rows], best.solved[rows] = cand.u[better], cand.solved[better]
-            for j, i in zip(np.flatnonzero(better), rows):
-                best.status[i] = cand.status[j]
-            best_cost = np.where(better, cost, best_cost)
-            best.qp_s[idx] += cand.qp_s + (time.perf_counter() - tc) / idx.size
-            best.osqp_s[idx] += cand.osqp_s
-            best.n_solves[idx] += cand.n_solves
+        idx = np.arange(e) if explore is None else np.flatnonzero(explore)
+        extra = self.starts[1:] if idx.size else ()
+        src = np.concatenate([np.arange(e)] + [idx] * len(extra))  # row -> instance
+        constant = {"high": self.qp.u_high, "low": self.qp.u_low, "zero": np.zeros(nu)}
+        warm = np.concatenate([shifted] + [np.broadcast_to(constant[n], (idx.size, H, nu)) for n in extra])
+        row_duals = np.full((len(src), H * nu), np.nan)
+        if duals is not None:
+            row_duals[:e] = duals
+        lifted = lift(A, B, o, z0, H)
+        rows = lifted.take(src) if extra else lifted
+        term = None if terminal is None else (terminal.take(src) if extra else terminal)
+        setup_s = time.perf_counter() - tc
+        out = self.sqp(rows, A[src], B[src], zero[src], warm, [prev[i] for i in src], finite[src], term, row_duals,
+                       deadline)
+        best = ChunkPlan(u=out.u[:e].copy(), solved=out.solved[:e].copy(), status=list(out.status[:e]),
+                         qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e), dual=out.dual[:e].copy(),
+                         cut=out.cut)
+        np.add.at(best.osqp_s, src, out.osqp_s)
+        np.add.at(best.n_solves, src, out.n_solves)
+        tc = time.perf_counter()
+        if extra and not self._out_of_time(deadline, self.round_s_per_row * len(src)):
+            pick = np.concatenate([idx, np.arange(e, len(src))])  # rows of the exploring instances, start by start
+            cost = np.where(out.solved[pick], self._plan_cost(rows.take(pick), A[src[pick]], B[src[pick]],
+                                                              out.u[pick], zero[src[pick]],
+                                                              None if term is None else term.take(pick)), np.inf)
+            best_cost = cost[: idx.size]
+            for s in range(1, len(extra) + 1):
+                cand = cost[s * idx.size:(s + 1) * idx.size]
+                better = cand < best_cost  # NaN and ties keep the earlier start
+                for j in np.flatnonzero(better):
+                    i, r = idx[j], pick[s * idx.size + j]
+                    best.u[i], best.solved[i], best.status[i], best.dual[i] = out.u[r], out.solved[r], out.status[r], out.dual[r]
+                best_cost = np.where(better, cand, best_cost)
+        elif extra:
+            best.cut = True
+        np.add.at(best.qp_s, src, out.qp_s + (setup_s + time.perf_counter() - tc) / len(src))
         return best
 
-    def sqp(self, A, B, o, z0, zero, warm, prev, finite, terminal: TerminalTerm | None = None) -> ChunkPlan:
-        """``iterations`` rounds of lift, condense and solve from the plans ``warm``."""
+    def sqp(self, lifted: LiftedDynamics, A, B, zero, warm, prev, finite, terminal: TerminalTerm | None = None,
+            duals: np.ndarray | None = None, deadline: float | None = None) -> ChunkPlan:
+        """``iterations`` rounds of lift, condense and solve from the plans ``warm``, on
+        ``lifted`` dynamics of ``A, B`` (see the module docstring for ``deadline``)."""
         H = self.qp.horizon
         e, nu = len(A), warm.shape[-1]
-        out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=["not_run"] * e,
-                        qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e))
-        for _ in range(self.iterations):
-            tc = time.perf_counter()
-            Z = rollout(A, B, o, z0, warm)
+        out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=[OUT_OF_TIME] * e,
+                        qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e),
+                        dual=np.full((e, H * nu), np.nan) if duals is None else np.array(duals, dtype=np.float64))
+        for j in range(e):
+            out.u[j] = self.qp.safe_plan(no_plan(prev[j], H, nu))
+        needed = self.round_s_per_row * e  # linear in the rows: an overestimate, the per-call overhead dominates
+        for it in range(self.iterations):
+            if self._out_of_time(deadline, needed):
+                out.cut = True
+                break
+            tc, started = time.perf_counter(), self.clock()
+            Z = lifted.rollout(warm)
             J, rho, z_t = gauss_newton_factors(self.model, self.task, Z, self.ridge, zero)
             Qf = riccati_terminal(A, B, factored_weights(J[:, -1], rho[:, -1]), self.R, self.terminal_doublings)
             if terminal is not None and np.any(terminal.weight > 0):
                 h, dh = terminal.fn(Z[:, -1], terminal.arg)
                 Qf, z_t[:, -1] = add_scalar_terminal(Qf, z_t[:, -1], Z[:, -1], h, dh, terminal.weight)
-            cq = condense_factored(A, B, o, z0, z_t, J, rho, self.R, Qf, H, with_gamma=False)
+            cq = condense_lifted(lifted, z_t, J, rho, self.R, Qf)
             out.qp_s += (time.perf_counter() - tc) / e
             for j in range(e):
                 if not finite[j]:
@@ -144,19 +185,29 @@ class SQPPlanner:
                     out.status[j] = "invalid_input: non-finite identified model or latent state"
                     continue
                 sol = self.qp.solve_condensed(cq.P[j], cq.q[j], None, cq.free[j], warm_plan=warm[j],
-                                              previous_plan=no_plan(prev[j], H, nu))
+                                              previous_plan=no_plan(prev[j], H, nu), warm_dual=out.dual[j])
                 out.u[j], out.solved[j], out.status[j] = sol.u, sol.solved, sol.status
+                out.dual[j] = np.nan if sol.dual is None else sol.dual
                 out.qp_s[j] += sol.solve_time_s
                 out.osqp_s[j] += sol.solve_time_s
                 out.n_solves[j] += 1
             warm = out.u.copy()
+            needed = self.clock() - started
+            if it == 0:
+                self.round_s_per_row = needed / e
         return out
+
+    def _out_of_time(self, deadline: float | None, needed: float) -> bool:
+        return deadline is not None and self.clock() + needed > deadline
 
     def plan_cost(self, A, B, o, z0, U, zero, terminal: TerminalTerm | None = None) -> np.ndarray:
         """The planned objective ``(e,)`` of plans ``U`` linearised along their own rollout
         (what the QP minimises, at its solution): the stage residuals of z_1..z_{H-1} plus the
         ridge, the Riccati cost-to-go at z_H, ``Σ uᵀRu`` and the terminal term."""
-        Z = rollout(A, B, o, z0, U)
+        return self._plan_cost(lift(A, B, o, z0, U.shape[1]), A, B, U, zero, terminal)
+
+    def _plan_cost(self, lifted: LiftedDynamics, A, B, U, zero, terminal: TerminalTerm | None) -> np.ndarray:
+        Z = lifted.rollout(U)
         control = np.einsum("ekn,nm,ekm->e", U, self.R, U)
         J, rho, z_t = gauss_newton_factors(self.model, self.task, Z, self.ridge, zero)
         d = Z - z_t
@@ -170,4 +221,4 @@ class SQPPlanner:
         return total
 
 
-__all__ = ["SQP_STARTS", "ChunkPlan", "SQPPlanner", "check_starts", "no_plan", "rollout"]
+__all__ = ["OUT_OF_TIME", "SQP_STARTS", "ChunkPlan", "SQPPlanner", "check_starts", "no_plan", "rollout"]
