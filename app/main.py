@@ -36,6 +36,7 @@ from app.guard import Guard, RequestGuard, guarded_viser_handshake
 from app.static_files import MemoryStatic
 from app.limits import error_lines, quote
 from app.settings import STATIC_DIR, Settings
+from app.viser_page import mount_viser_page
 
 #: systems whose checkpoints the explorer can drive (it simulates a pendulum)
 PENDULUM_SYSTEMS = ("pendulum", "mujoco-pendulum")
@@ -224,6 +225,7 @@ def create_app(
 
     app.include_router(router)
     app.include_router(files)
+    mount_viser_page(app)  # viser's client from this origin, with the explorer's key guard
     app.mount("/static", MemoryStatic(STATIC_DIR), name="static")
     _mount_offline_docs(app)
 

@@ -21,12 +21,16 @@ changes the physics and nothing else:
    of the rod about its hanging equilibrium, ``ω₀ = sqrt(3 g / (2 l))`` (from
    ``θ̈ = 3g/(2l) sin θ`` linearised at ``θ = π``).
 
-MPC (:func:`run_mpc`): see its docstring.
+MPC (:func:`run_mpc`): see its docstring. The same task solved with the true dynamics
+(:func:`run_reference`, the iLQR reference of ``evaluate control`` on the true g, m, l, after
+the same excitation from the same start) is what a perfect identification could achieve:
+the two returns side by side are the cost of identifying.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -300,6 +304,8 @@ class MPCResult:
     """True if ``should_stop`` ended the episode early (the arrays are then incomplete)"""
     timings: dict[str, float] = field(default_factory=dict)
     """wall-clock ms: total, per controlled step (median)"""
+    reference: ReferenceResult | None = None
+    """the same task solved with the true dynamics (:func:`run_reference`), when it was run"""
 
     @property
     def total_cost(self) -> float:
@@ -316,11 +322,69 @@ class _Stop(Exception):
     """Raised inside the closed loop when ``should_stop()`` says so."""
 
 
-class _SimSystem(Pendulum):
-    """A single-instance simulator seen as a batched system of E = 1 (the closed loop's input)."""
+@dataclass
+class MPCProgress:
+    """The closed loop so far, after ``k`` of ``steps`` control steps (streamed by :func:`run_mpc`).
 
-    def __init__(self, sim: PendulumSim) -> None:
+    Arrays float64: ``states (k+1, 2)`` (θ continuous, rad; θ̇ rad/s), ``torques (k, 1)`` N·m,
+    ``costs (k,)``; ``plan_theta (H+1,)`` / ``plan_torque (H, 1)`` the plan made at step
+    ``k - 1`` (None during the excitation); ``solve_s`` its identify + QP seconds (NaN during
+    the excitation); ``elapsed_s`` wall-clock seconds since the episode started."""
+
+    k: int
+    steps: int
+    dt: float
+    excitation_steps: int
+    states: np.ndarray
+    torques: np.ndarray
+    costs: np.ndarray
+    plan_theta: np.ndarray | None
+    plan_torque: np.ndarray | None
+    solve_s: float
+    elapsed_s: float
+    reference: ReferenceResult | None = None
+    """the true-dynamics reference of the same episode, once it is computed (drawn up to step k)"""
+
+
+@dataclass
+class ReferenceResult:
+    """The swing-up solved with the true dynamics (:func:`run_reference`). T = ``steps``.
+
+    Arrays float64: ``states (T+1, 2)`` (θ continuous, rad; θ̇ rad/s), ``torques (T, 1)``
+    N·m, ``costs (T,)`` the same stage costs as :class:`MPCResult`'s."""
+
+    g: float
+    m: float
+    l: float  # noqa: E741
+    seed: int
+    dt: float
+    excitation: str
+    excitation_steps: int
+    states: np.ndarray
+    torques: np.ndarray
+    costs: np.ndarray
+    success: bool
+    """by :data:`SUCCESS_RULE`"""
+    controller: str = "ilqr"
+    """``ilqr``: :class:`vcnode.mpc.reference_ilqr.ILQRController` on the true parameters"""
+    cancelled: bool = False
+    timings: dict[str, float] = field(default_factory=dict)
+    """wall-clock ms: total"""
+
+    @property
+    def total_cost(self) -> float:
+        """Sum of the stage costs (Gymnasium's return is its negative)."""
+        return float(np.sum(self.costs))
+
+
+class _SimSystem(Pendulum):
+    """A single-instance simulator seen as a batched system of E = 1 (the closed loop's input);
+    keeps the trajectory it stepped (``states``, ``torques``) for streaming."""
+
+    def __init__(self, sim: PendulumSim, state0: np.ndarray) -> None:
         self._sim = sim
+        self.states: list[np.ndarray] = [np.asarray(state0, dtype=np.float64)]
+        self.torques: list[float] = []
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
         if len(state) != 1:
@@ -328,7 +392,10 @@ class _SimSystem(Pendulum):
         g, m, l = (float(v) for v in params[0])  # noqa: E741
         self._sim.set_params(g, m, l)
         self._sim.reset(np.asarray(state[0], dtype=np.float64))
-        return np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)[None]
+        new = np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)
+        self.states.append(new.copy())
+        self.torques.append(float(action[0, 0]))
+        return new[None]
 
 
 def run_mpc(
@@ -342,6 +409,7 @@ def run_mpc(
     should_stop=None,
     controller=None,
     excitation: str = "pump",
+    on_progress: Callable[[MPCProgress], None] | None = None,
 ) -> MPCResult:
     """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.core.LatentMPC` on the pendulum task,
     24-step plans) on the simulator with g (m/s²), m (kg), l (m).
@@ -354,6 +422,8 @@ def run_mpc(
     (torques, and θ decoded from the planned latents). ``should_stop()`` (optional) is asked
     after every step; when it returns True the episode ends with ``cancelled=True``.
     ``controller`` (optional) reuses a controller (its cost lifting is done once).
+    ``on_progress(MPCProgress)`` (optional) is called after every step with the loop so far
+    (the explorer streams it); the plan of each controlled step is decoded for it.
     """
     from vcnode.mpc.closed_loop import EXCITATION_STEPS, run_batch
     from vcnode.mpc.excitation import make_excitation
@@ -371,18 +441,22 @@ def run_mpc(
     tap = PlanRecorder(controller)
     sim.set_params(float(g), float(m), float(l))  # validates before anything runs
 
+    start = np.array([[np.pi, 0.0]])
+    system = _SimSystem(sim, start[0])
+
     def on_step(t: int) -> None:
         tap.t = t + 1
+        if on_progress is not None:
+            on_progress(_progress(predictor, system, tap, t, steps, horizon, t_start))
         if should_stop is not None and should_stop():
             raise _Stop
 
-    start = np.array([[np.pi, 0.0]])
     params = np.array([[g, m, l]], dtype=np.float64)
     excite = make_excitation(excitation, 1, int(seed), EXCITATION_STEPS)  # ValueError for an unknown kind
     base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), horizon=horizon,
                 excitation_steps=EXCITATION_STEPS, excitation=excitation, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
     try:
-        episode = run_batch(_SimSystem(sim), params, start, tap, steps=steps, excitation=excite,
+        episode = run_batch(system, params, start, tap, steps=steps, excitation=excite,
                             on_step=on_step)
     except _Stop:
         empty = np.zeros((0,))
@@ -421,6 +495,83 @@ def run_mpc(
             "total": total_ms, "step_median": float(np.nanmedian(solve_times)) * 1000.0 if controlled else float("nan")},
         **base,
     )
+
+
+def _progress(predictor: Predictor, system: _SimSystem, tap: PlanRecorder, t: int, steps: int, horizon: int,
+              t_start: float) -> MPCProgress:
+    """The loop after step ``t`` (0-based) as an :class:`MPCProgress`, its plan decoded."""
+    from vcnode.mpc.closed_loop import EXCITATION_STEPS
+    from vcnode.systems.pendulum import pendulum_cost
+
+    raw = np.asarray(system.states, dtype=np.float64)
+    states = np.stack([np.unwrap(raw[:, 0]), raw[:, 1]], axis=1)
+    torques = np.asarray(system.torques, dtype=np.float64).reshape(-1, 1)
+    costs = pendulum_cost(raw[:-1], torques)
+    plan_theta = plan_torque = None
+    solve_s = float("nan")
+    if t in tap.plans:
+        plan_u, z, solve_s, _ = tap.plans[t]
+        plan_torque = np.asarray(plan_u, dtype=np.float64).reshape(horizon, 1)
+        if np.all(np.isfinite(z)):
+            decoded = predictor.decode(np.asarray(z, dtype=np.float32))
+            theta_now = states[t, 0]
+            plan_theta = np.concatenate([[theta_now], _continue_angle(theta_from_obs(decoded), theta_now)])
+    return MPCProgress(k=t + 1, steps=steps, dt=float(Pendulum.dt), excitation_steps=EXCITATION_STEPS, states=states,
+                       torques=torques, costs=np.asarray(costs, dtype=np.float64).reshape(-1), plan_theta=plan_theta,
+                       plan_torque=plan_torque, solve_s=float(solve_s), elapsed_s=time.perf_counter() - t_start)
+
+
+def run_reference(
+    sim: PendulumSim | None,
+    g: float,
+    m: float,
+    l: float,  # noqa: E741
+    seed: int = 0,
+    steps: int = MPC_STEPS,
+    excitation: str = "pump",
+    should_stop: Callable[[], bool] | None = None,
+    on_step: Callable[[int], None] | None = None,
+) -> ReferenceResult:
+    """The swing-up of :func:`run_mpc` solved with the true dynamics: the same start (hanging
+    down at rest), the same ``excitation`` for the first 30 steps, then the box-constrained
+    iLQR reference (:class:`vcnode.mpc.reference_ilqr.ILQRController`, horizon 24, the same
+    stage cost) on the true g (m/s²), m (kg), l (m). ``sim``: the simulator the pendulum
+    runs on (None: the exact Pendulum-v1 equations, :class:`vcnode.systems.pendulum.Pendulum`,
+    which the MuJoCo simulator in ``compatible`` mode reproduces). ``on_step(t)`` (optional)
+    is called after every step (progress bars); ``should_stop()`` is asked after every step;
+    True ends the run with ``cancelled=True`` and empty arrays."""
+    from vcnode.mpc.closed_loop import EXCITATION_STEPS, run_batch
+    from vcnode.mpc.excitation import make_excitation
+    from vcnode.mpc.reference_ilqr import ILQRController
+
+    t_start = time.perf_counter()
+    params = np.array([[g, m, l]], dtype=np.float64)
+    start = np.array([[np.pi, 0.0]])
+    if sim is not None:
+        sim.set_params(float(g), float(m), float(l))  # validates before anything runs
+        system: Pendulum = _SimSystem(sim, start[0])
+    else:
+        system = Pendulum()
+    excite = make_excitation(excitation, 1, int(seed), EXCITATION_STEPS)
+    base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), excitation=excitation,
+                excitation_steps=EXCITATION_STEPS)
+
+    def after_step(t: int) -> None:
+        if on_step is not None:
+            on_step(t)
+        if should_stop is not None and should_stop():
+            raise _Stop
+
+    try:
+        episode = run_batch(system, params, start, ILQRController(params), steps=steps, excitation=excite,
+                            on_step=after_step)
+    except _Stop:
+        return ReferenceResult(states=np.zeros((0, 2)), torques=np.zeros((0, 1)), costs=np.zeros(0), success=False,
+                               cancelled=True, **base)
+    states = episode.state[0]
+    states = np.stack([np.unwrap(states[:, 0]), states[:, 1]], axis=1)
+    return ReferenceResult(states=states, torques=episode.u[0], costs=episode.cost[0], success=swing_up_success(states),
+                           timings={"total": (time.perf_counter() - t_start) * 1000.0}, **base)
 
 
 SUCCESS_RULE = "strict: |θ| < 0.1 rad and |θ̇| < 0.5 rad/s at each of the last 50 states"

@@ -21,6 +21,12 @@ racing:
    never a backlog of 18 stale ones. A running MPC episode is cancelled (checked every
    control step) as soon as anything newer is requested.
 
+A swing-up job also solves the same task with the true dynamics (the iLQR reference,
+:func:`app.scenario.run_reference`) on a helper thread of its own simulator while the learned
+MPC runs; each streamed step carries the reference once it is done, and the finished result
+carries it too. The reference depends on (g, m, l, seed, excitation) only, so it is kept for
+the last few of them.
+
 Results are published by the computing thread through the ``show`` callback given with the
 request (the explorer's view update), still inside the single flight, so the GUI of a tab
 is only ever written by one thread at a time. With a ``submit`` function (the server's
@@ -43,7 +49,18 @@ import numpy as np
 from app.limits import check_controls
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.excitation import check_excitation
-from app.scenario import NOMINAL, SOLVERS, IdentifyResult, MPCResult, PendulumSim, run_identify, run_mpc
+from app.scenario import (
+    NOMINAL,
+    SOLVERS,
+    IdentifyResult,
+    MPCProgress,
+    MPCResult,
+    PendulumSim,
+    ReferenceResult,
+    run_identify,
+    run_mpc,
+    run_reference,
+)
 
 JobKind = Literal["identify", "mpc"]
 
@@ -80,10 +97,38 @@ class _Job:
     requested_at: float
     """``time.perf_counter()`` when the control changed (for the latency benchmark)"""
     show: Callable[[Any], None]
+    progress: Callable[[Any], None] | None = None
+    """for ``mpc``: called with each :class:`app.scenario.MPCProgress` while the loop runs"""
 
 
 class Cancelled(Exception):
     """A computation was abandoned because something newer was requested."""
+
+
+#: true-dynamics references kept per session (by g, m, l, seed, excitation)
+REFERENCE_CACHE = 8
+#: the longest a finished swing-up waits for its reference (s)
+REFERENCE_WAIT_S = 120.0
+
+
+class _Background:
+    """One call on a daemon thread of its own: ``result`` once it returned, ``error`` if it raised."""
+
+    def __init__(self, fn: Callable[[], Any], name: str) -> None:
+        self.result: Any = None
+        self.error: Exception | None = None
+        self._thread = threading.Thread(target=self._run, args=(fn,), daemon=True, name=name)
+        self._thread.start()
+
+    def _run(self, fn: Callable[[], Any]) -> None:
+        try:
+            self.result = fn()
+        except Exception as exc:  # reported by the caller
+            self.error = exc
+
+    def wait(self, timeout: float) -> Any:
+        self._thread.join(timeout)
+        return self.result
 
 
 class Session:
@@ -94,12 +139,16 @@ class Session:
     """
 
     def __init__(self, session_id: str, predictor: Predictor, sim: PendulumSim, recorder: Any | None = None,
-                 submit: Callable[[Callable[[], None]], Any] | None = None) -> None:
+                 submit: Callable[[Callable[[], None]], Any] | None = None,
+                 reference_sim: PendulumSim | None = None) -> None:
         self.session_id = session_id
         self._submit = submit
         self.created = time.time()
         self._predictor = predictor
         self._sim = sim
+        self._reference_sim = reference_sim
+        self._references: dict[tuple, ReferenceResult] = {}
+        self._reference_lock = threading.Lock()
         self._recorder = recorder
         self._lock = threading.Lock()
         self._params = ExplorerParams()
@@ -143,8 +192,9 @@ class Session:
             return self._busy
 
     # -- computing -----------------------------------------------------------------------------
-    def request(self, kind: JobKind, show: Callable[[Any], None]) -> None:
-        """Ask for a computation with the current parameters; ``show(result)`` publishes it.
+    def request(self, kind: JobKind, show: Callable[[Any], None], progress: Callable[[Any], None] | None = None) -> None:
+        """Ask for a computation with the current parameters; ``show(result)`` publishes it
+        and ``progress(MPCProgress)`` (MPC only, optional) each step while it runs.
 
         Returns at once when another computation of this tab is running (that thread picks
         up the newest request when done); otherwise computes here, in the caller's thread,
@@ -154,7 +204,7 @@ class Session:
             if self._closed:
                 return
             self._generation += 1
-            self._wanted = _Job(kind, self._params, time.perf_counter(), show)
+            self._wanted = _Job(kind, self._params, time.perf_counter(), show, progress)
             if self._busy:
                 return
             self._busy = True
@@ -212,10 +262,38 @@ class Session:
             with self._lock:
                 return self._generation != generation or self._closed
 
+        key = (p.g, p.m, p.l, p.seed, p.excitation)
+        with self._lock:
+            cached = self._references.get(key)
+
+        def solve_reference() -> ReferenceResult:
+            with self._reference_lock:  # one run at a time on the reference simulator
+                return run_reference(self._reference_sim, p.g, p.m, p.l, seed=p.seed, excitation=p.excitation,
+                                     should_stop=should_stop)
+
+        reference = None if cached is not None else _Background(solve_reference, name=f"reference-{self.session_id}")
+
+        def progress(step: MPCProgress) -> None:
+            step.reference = cached if reference is None else reference.result
+            if job.progress is not None:
+                job.progress(step)
+
         mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop,
-                      excitation=p.excitation)
+                      excitation=p.excitation, on_progress=progress)
         if mpc.cancelled:
             raise Cancelled
+        mpc.reference = cached if reference is None else reference.wait(REFERENCE_WAIT_S)
+        if reference is not None and reference.error is not None:
+            with self._lock:
+                self.last_error = f"reference: {type(reference.error).__name__}: {reference.error}"
+        ref = mpc.reference
+        if ref is not None and ref.cancelled:
+            mpc.reference = None
+        elif ref is not None:
+            with self._lock:
+                self._references[key] = ref
+                while len(self._references) > REFERENCE_CACHE:
+                    self._references.pop(next(iter(self._references)))
         with self._lock:
             self.mpc_result = mpc
             self.mpc_count += 1
@@ -280,6 +358,11 @@ class Session:
             out["mpc"] = {"g": mpc.g, "m": mpc.m, "l": mpc.l, "success": mpc.success,
                           "total_cost": mpc.total_cost, "steps": int(len(mpc.torques)),
                           "excitation": mpc.excitation}
+            ref = mpc.reference
+            if ref is not None:
+                out["mpc"]["reference"] = {"controller": ref.controller, "g": ref.g, "m": ref.m, "l": ref.l,
+                                           "seed": ref.seed, "excitation": ref.excitation, "success": ref.success,
+                                           "total_cost": ref.total_cost, "steps": int(len(ref.torques))}
         return out
 
 

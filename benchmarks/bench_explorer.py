@@ -15,7 +15,7 @@ Columns (median and p95 over the repetitions, milliseconds):
   identify, predict with K samples, eigenvalues, no GUI). The ratio column is the row's
   median over ``identify only``.
 
-Target: server-side < 100 ms.
+Target (issue 38): server-side ≤ 50 ms median.
 
     python benchmarks/bench_explorer.py [--model DIR] [--repeats 40] [--samples 16] [--solver exact]
 """
@@ -184,7 +184,7 @@ def main() -> None:
         med, p95 = _stats(values)
         print(f"{name:<28}{med:>11.1f}{p95:>10.1f}{med / base:>8.1f}")
     med, p95 = _stats(server_side)
-    print(f"target: server-side < 100 ms -> {'met' if p95 < 100 else ('median met' if med < 100 else 'NOT met')}")
+    print(f"target: server-side <= 50 ms median -> {'met' if med <= 50 else 'NOT met'} (p95 {p95:.0f} ms)")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,8 @@
-// The page around the viser explorer: embeds the viser client, shows the model card and
-// lists the Rerun recordings with download links. Everything comes from /api.
+// The page around the viser explorer: embeds the viser client (served from this origin at /viser/,
+// with the key guard of /static/viser_keys.js), shows the model card and lists the Rerun
+// recordings with download links. Everything comes from /api. At widths of at least 1400 px the
+// page starts in the lecture layout: one header line, the model card and recordings folded away
+// (the button in the header unfolds them), the explorer the whole window.
 "use strict";
 
 async function getJSON(url) {
@@ -15,7 +18,7 @@ async function showViewer() {
   try {
     const health = await getJSON("/api/health");
     const host = window.location.hostname || "127.0.0.1";
-    const src = `http://${host}:${health.viser_port}/?websocket=ws://${host}:${health.viser_port}`;
+    const src = `/viser/?websocket=ws://${host}:${health.viser_port}`;
     document.getElementById("viser").src = src;
     text(status, `explorer served by viser on port ${health.viser_port}; each tab is its own session`);
   } catch (e) {
@@ -72,6 +75,19 @@ async function showRecordings() {
   }
 }
 
+const LECTURE_MIN_WIDTH = 1400;
+
+function setSide(open) {
+  document.body.classList.toggle("side-folded", !open);
+  document.getElementById("toggle-side").setAttribute("aria-expanded", String(open));
+}
+
+if (window.innerWidth >= LECTURE_MIN_WIDTH) {
+  document.body.classList.add("lecture");
+  setSide(false);
+}
+document.getElementById("toggle-side").addEventListener("click", () =>
+  setSide(document.body.classList.contains("side-folded")));
 document.getElementById("refresh-recordings").addEventListener("click", showRecordings);
 showViewer();
 showModel();

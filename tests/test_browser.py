@@ -84,7 +84,10 @@ def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
             assert ident["pred_theta"] != before["pred_theta"]
             assert ident["true_frequency"] == pytest.approx(np.sqrt(3 * 10.3 / 2))
 
-            # the page lists this tab's recording (open, still being written)
+            # the page lists this tab's recording (open, still being written); at ≥ 1400 px the
+            # lecture layout folds the model card and recordings away: unfold them
+            if "side-folded" in page.evaluate("document.body.className"):
+                page.click("#toggle-side")
             page.click("#refresh-recordings")
             page.wait_for_selector("#recordings a", timeout=10_000)
             listed = get_json(f"{url}/api/recordings")["recordings"]

@@ -2,8 +2,12 @@
 
 Left: the 3D pendulum (true, predicted, closed loop), the MuJoCo camera and the run card.
 Right, in tabs: *Identification* (θ, θ̇ and torque over the window and the prediction),
-*Eigenvalues* (complex plane with the unit circle) and *MPC* (closed-loop θ, torque, cost
-and the plan made at the current step). Views read the paths of
+*Eigenvalues* (the complex plane zoomed near λ = 1, where a pendulum's slow modes live, and
+the run in words, numbers rounded) and *MPC* (θ from upright of the learned closed loop and
+of the true-dynamics reference, torques, costs, the plan made at the current step and the
+outcome in words). A recording that opens on ``mpc_step`` opens on the MPC tab; the
+swing-up's plots have fixed, sensible y ranges (θ in [-π, π], τ in [-2, 2] N·m) and show the
+whole episode. Views read the paths of
 :mod:`vcnode.recording.layout`; time series views follow the active timeline: the
 identification plots live on ``step``, the MPC plots on ``mpc_step`` and ``step`` (so they show
 on the timeline a recording opens on); the MPC plan and pose follow ``mpc_step`` only.
@@ -16,13 +20,34 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import rerun.blueprint as rrb
 
 from vcnode.recording import layout as L
 
 
-def build_blueprint(timeline: str = L.STEP) -> rrb.Blueprint:
-    """The default layout; ``timeline`` is the one the time panel starts on."""
+#: the eigenvalue view's half width around its centre when nothing says otherwise
+EIGEN_HALF = 0.35
+
+
+def eigen_bounds(eigenvalues: Sequence[complex] | None = None) -> tuple[list[float], list[float]]:
+    """(x range, y range) of the eigenvalue view: a square near λ = 1 that holds ``eigenvalues``
+    (e.g. λ* and the true pair exp(±i ω₀ dt)); without them the default zoom (about ω ≤ 7 rad/s
+    at dt = 0.05 s)."""
+    focus = np.asarray([1.0 + 0j] if eigenvalues is None else [1.0 + 0j, *eigenvalues], dtype=np.complex128)
+    focus = focus[np.isfinite(focus)]
+    half = max(EIGEN_HALF if eigenvalues is None else 0.15, 1.25 * float(np.max(np.abs(focus - 1.0))))
+    center = 1.0 - 0.6 * half
+    return [center - half, center + half], [-half, half]
+
+
+def _whole(timeline: str) -> rrb.VisibleTimeRange:
+    return rrb.VisibleTimeRange(timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+
+
+def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | None = None) -> rrb.Blueprint:
+    """The default layout; ``timeline`` is the one the time panel starts on (``mpc_step``: on
+    the MPC tab too); ``eigenvalues``: the λ the eigenvalue view must hold (:func:`eigen_bounds`)."""
     scene = rrb.Vertical(
         rrb.Spatial3DView(
             name="Pendulum",
@@ -40,30 +65,37 @@ def build_blueprint(timeline: str = L.STEP) -> rrb.Blueprint:
         rrb.TimeSeriesView(name="torque (N·m)", origin=L.TORQUE),
         name="Identification",
     )
-    eigenvalues = rrb.Vertical(
+    x_range, y_range = eigen_bounds(eigenvalues)
+    eigen = rrb.Vertical(
         rrb.Spatial2DView(
-            name="Eigenvalues of A_d (Re, Im)",
+            name="Eigenvalues of A_d near λ = 1 (Re, Im)",
             origin=L.EIGENVALUES,
-            visual_bounds=rrb.VisualBounds2D(x_range=[-1.15, 1.15], y_range=[-1.15, 1.15]),
+            visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
         ),
-        rrb.DataframeView(name="Parameters, frequencies (rad/s), timings (ms)", origin=L.IDENTIFY),
+        rrb.TextDocumentView(name="The run (rounded)", origin=L.IDENTIFY_SUMMARY),
         row_shares=[4, 1],
         name="Eigenvalues",
     )
+    whole = [_whole(L.MPC_STEP), _whole(L.STEP)]
     mpc = rrb.Vertical(
-        rrb.TimeSeriesView(name="closed-loop θ (rad), dθ/dt (rad/s)", origin=L.MPC_PLOTS,
-                           contents=[L.MPC_THETA, L.MPC_THETA_DOT]),
-        rrb.TimeSeriesView(name="applied torque (N·m)", origin=L.MPC_PLOTS, contents=[L.MPC_TORQUE]),
-        rrb.TimeSeriesView(name="cost", origin=L.MPC_PLOTS, contents=[L.MPC_COST, L.MPC_COST_TOTAL]),
+        rrb.TimeSeriesView(name="θ from upright (rad): learned MPC, true dynamics (iLQR)", origin=L.MPC_PLOTS,
+                           contents=[L.MPC_THETA_UP, L.MPC_REFERENCE_THETA_UP],
+                           axis_y=rrb.ScalarAxis(range=(-3.3, 3.3)), time_ranges=whole),
+        rrb.TimeSeriesView(name="torque (N·m): applied, iLQR", origin=L.MPC_PLOTS,
+                           contents=[L.MPC_TORQUE, L.MPC_REFERENCE_TORQUE],
+                           axis_y=rrb.ScalarAxis(range=(-2.2, 2.2)), time_ranges=whole),
+        rrb.TimeSeriesView(name="cumulative cost: learned MPC, iLQR", origin=L.MPC_PLOTS,
+                           contents=[L.MPC_COST_TOTAL, L.MPC_REFERENCE_COST_TOTAL], time_ranges=whole),
         rrb.Spatial3DView(name="plan at this step (x: steps ahead, z: θ rad, 0 = up / τ N·m)", origin=L.MPC_PLAN,
                           eye_controls=rrb.EyeControls3D(position=(12.0, -24.0, 0.0), look_target=(12.0, 0.0, 0.0),
                                                          eye_up=(0.0, 0.0, 1.0))),
-        rrb.DataframeView(name="outcome", origin=L.MPC_SUMMARY),
-        row_shares=[2, 2, 2, 3, 1],
+        rrb.TextDocumentView(name="outcome", origin=L.MPC_OUTCOME),
+        row_shares=[3, 2, 2, 3, 2],
         name="MPC",
     )
+    tabs = rrb.Tabs(identification, eigen, mpc, active_tab=2 if timeline == L.MPC_STEP else 0)
     return rrb.Blueprint(
-        rrb.Horizontal(scene, rrb.Tabs(identification, eigenvalues, mpc), column_shares=[2, 3]),
+        rrb.Horizontal(scene, tabs, column_shares=[2, 3]),
         rrb.TimePanel(timeline=timeline),
         collapse_panels=False,
     )

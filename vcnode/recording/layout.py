@@ -28,6 +28,7 @@ entity path                                 archetype              meaning      
 ==========================================  =====================  =========================  ==========
 ``/run/info``                               TextDocument (md)      run info + model card      static
 ``/run/params``                             AnyValues              g, m, l, seed, ... at open static
+``/run/timelines``                          Scalars (0)            marker, first in the file  step, mpc_step
 ``/world``                                  ViewCoordinates        z up, right handed         static
 ``/world/pendulum/true``                    Transform3D            true rod pose (θ about +y) step
 ``/world/pendulum/true/rod``                Capsules3D             rod, length l (m)          step (t0)
@@ -46,6 +47,7 @@ entity path                                 archetype              meaning      
 ``/plots/torque/future``                    Scalars                future controls (N·m)      step
 ``/identify/params``                        AnyValues              g, m, l, ω true/identified step (t0)
 ``/identify/timings``                       AnyValues              ms per stage               step (t0)
+``/identify/summary``                       TextDocument (md)      the run, numbers rounded   step (t0)
 ``/eigenvalues/unit_circle``                LineStrips2D           |λ| = 1                    static
 ``/eigenvalues/identified``                 Points2D               λ of A_d (re, im)          step (t0)
 ``/eigenvalues/samples``                    Points2D               λ of posterior samples     step (t0)
@@ -55,10 +57,15 @@ entity path                                 archetype              meaning      
 ``/plots/mpc/torque``                       Scalars                applied torque (N·m)       mpc_step ²
 ``/plots/mpc/cost``                         Scalars                stage cost                 mpc_step ²
 ``/plots/mpc/cost_total``                   Scalars                cumulative cost            mpc_step ²
+``/plots/mpc/theta_up``                     Scalars                θ from up in [-π, π) ³     mpc_step ²
+``/plots/mpc/reference/theta_up``           Scalars                the same, iLQR reference ⁴ mpc_step ²
+``/plots/mpc/reference/torque``             Scalars                its torque (N·m) ⁴         mpc_step ²
+``/plots/mpc/reference/cost_total``         Scalars                its cumulative cost ⁴      mpc_step ²
 ``/mpc/plan``                               ViewCoordinates        z up (plan plot frame)     static
 ``/mpc/plan/theta``                         LineStrips3D           plan θ vs steps ahead      mpc_step
 ``/mpc/plan/torque``                        LineStrips3D           plan τ vs steps ahead      mpc_step
 ``/mpc/summary``                            AnyValues              success, cost, steps       mpc_step (m0)
+``/mpc/outcome``                            TextDocument (md)      outcome, returns, rounded  mpc_step (m0)
 ``/eval/control/info``                      TextDocument (md)      config + summary table     static
 ``/eval/control/config``                    AnyValues              scalar config fields       static
 ``/eval/control/<ctrl>/<start>/summary``    AnyValues              success rates, returns     static
@@ -75,6 +82,13 @@ entity path                                 archetype              meaning      
 ``/eval/identify/windows/<w>/<f>/prediction/<model>``  Scalars     predicted, steps 31..60    step
 ``/eval/identify/windows/<w>/params``       AnyValues              true parameters            static
 ==========================================  =====================  =========================  ==========
+
+³ Wrapped so the goal (upright) is 0; NaN (a gap) where it wraps. ⁴ Only when the run carries
+the true-dynamics reference (``MPCResult.reference``: iLQR on the true parameters after the
+same excitation, logged at the same steps as the learned closed loop).
+
+``/run/timelines`` holds one 0 at ``step`` 0 and ``mpc_step`` 0, sent before anything else,
+so both timelines exist as soon as a viewer starts reading (the blueprint names one of them).
 
 Eigenvalues are drawn as points (Re λ, Im λ) of the complex plane. A 2D view draws +y
 downwards; the eigenvalues of a real matrix come in conjugate pairs, so the picture is the
@@ -110,6 +124,7 @@ HORIZON = 30
 RUN = "/run"
 RUN_INFO = "/run/info"
 RUN_PARAMS = "/run/params"
+RUN_TIMELINES = "/run/timelines"
 
 # -- 3D scene --------------------------------------------------------------------------------
 WORLD = "/world"
@@ -139,6 +154,7 @@ FUTURE_ROLE = "future"
 IDENTIFY = "/identify"
 IDENTIFY_PARAMS = "/identify/params"
 IDENTIFY_TIMINGS = "/identify/timings"
+IDENTIFY_SUMMARY = "/identify/summary"
 
 # -- eigenvalues -----------------------------------------------------------------------------
 EIGENVALUES = "/eigenvalues"
@@ -154,11 +170,17 @@ MPC_THETA_DOT = "/plots/mpc/theta_dot"
 MPC_TORQUE = "/plots/mpc/torque"
 MPC_COST = "/plots/mpc/cost"
 MPC_COST_TOTAL = "/plots/mpc/cost_total"
+MPC_THETA_UP = "/plots/mpc/theta_up"
+MPC_REFERENCE = "/plots/mpc/reference"
+MPC_REFERENCE_THETA_UP = "/plots/mpc/reference/theta_up"
+MPC_REFERENCE_TORQUE = "/plots/mpc/reference/torque"
+MPC_REFERENCE_COST_TOTAL = "/plots/mpc/reference/cost_total"
 MPC = "/mpc"
 MPC_PLAN = "/mpc/plan"
 MPC_PLAN_THETA = "/mpc/plan/theta"
 MPC_PLAN_TORQUE = "/mpc/plan/torque"
 MPC_SUMMARY = "/mpc/summary"
+MPC_OUTCOME = "/mpc/outcome"
 
 
 def series(quantity: str, role: str) -> str:

@@ -33,6 +33,7 @@ EIG_SAMPLE_COLOR = (230, 120, 30, 70)
 REFERENCE_COLOR = (40, 160, 80, 255)
 MPC_COLOR = (60, 90, 210, 255)
 PLAN_COLOR = (200, 60, 160, 255)
+REFERENCE_LINE_COLOR = (30, 30, 36, 255)
 ROD_RADIUS = 0.04
 
 
@@ -124,6 +125,31 @@ def log_scene_setup(rec: rr.RecordingStream) -> None:
     _style(rec, L.MPC_TORQUE, "applied τ (N·m)", FUTURE_COLOR)
     _style(rec, L.MPC_COST, "stage cost", TORQUE_COLOR)
     _style(rec, L.MPC_COST_TOTAL, "cumulative cost", MPC_COLOR)
+    _style(rec, L.MPC_THETA_UP, "learned MPC: θ from up (rad)", TRUTH_COLOR, 3.0)
+    _style(rec, L.MPC_REFERENCE_THETA_UP, "true dynamics (iLQR): θ from up (rad)", REFERENCE_LINE_COLOR)
+    _style(rec, L.MPC_REFERENCE_TORQUE, "true dynamics (iLQR): τ (N·m)", REFERENCE_LINE_COLOR)
+    _style(rec, L.MPC_REFERENCE_COST_TOTAL, "true dynamics (iLQR): cumulative cost", REFERENCE_LINE_COLOR)
+
+
+def log_timelines(rec: rr.RecordingStream) -> None:
+    """One 0 at ``step`` 0 and ``mpc_step`` 0 (``/run/timelines``): sent first, so a viewer
+    knows both timelines before the rest of the file arrives."""
+    log_scalars(rec, L.RUN_TIMELINES, (L.STEP, L.MPC_STEP), np.zeros(1, dtype=np.int64), np.zeros(1))
+
+
+def from_upright(theta) -> np.ndarray:
+    """θ (T,) rad wrapped to [-π, π) (0 = upright), NaN where it wraps (a gap in the plot)."""
+    wrapped = np.mod(np.asarray(theta, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi
+    out = wrapped.copy()
+    out[1:][np.abs(np.diff(wrapped)) > np.pi] = np.nan
+    return out
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    """A float rounded for text (``"n/a"`` for None or NaN)."""
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    return f"{value:.{digits}f}"
 
 
 # -- identification ------------------------------------------------------------------------
@@ -223,12 +249,14 @@ def log_eigenvalues(rec: rr.RecordingStream, eigenvalues, sample_eigenvalues=Non
     """Eigenvalues of the identified discrete-time latent system, λ (nz,) complex, as points
     (Re λ, Im λ); ``sample_eigenvalues`` (K, nz) those of posterior samples; ``dominant`` (the
     λ* whose angle gives the identified frequency) is labelled; ``omega_true`` (rad/s) draws
-    the reference pair exp(±i ω_true dt) on the unit circle. From step ``t0`` on."""
+    the reference pair exp(±i ω_true dt) on the unit circle (its label rounded to 0.01 rad/s).
+    From step ``t0`` on."""
     eigenvalues = np.asarray(eigenvalues, dtype=np.complex128).ravel()
     labels = None
     if dominant is not None:
         star = int(np.argmin(np.abs(eigenvalues - complex(dominant))))
-        labels = ["λ*" if i == star else "" for i in range(len(eigenvalues))]
+        omega = abs(float(np.angle(complex(dominant)))) / float(dt)
+        labels = [f"λ*: ω = {omega:.2f} rad/s" if i == star else "" for i in range(len(eigenvalues))]
     _at(rec, L.STEP, t0)
     rec.log(L.EIG_IDENTIFIED, rr.Points2D(np.stack([eigenvalues.real, eigenvalues.imag], axis=1),
                                           colors=[EIG_COLOR], radii=[0.02], labels=labels))
@@ -240,7 +268,7 @@ def log_eigenvalues(rec: rr.RecordingStream, eigenvalues, sample_eigenvalues=Non
         reference = np.exp(np.array([1j, -1j]) * float(omega_true) * float(dt))
         rec.log(L.EIG_REFERENCE, rr.Points2D(np.stack([reference.real, reference.imag], axis=1),
                                              colors=[REFERENCE_COLOR], radii=[0.025],
-                                             labels=[f"true ω = {omega_true:.3g} rad/s", ""]))
+                                             labels=[f"true ω₀ = {omega_true:.2f} rad/s", ""]))
 
 
 def log_identify_params(rec: rr.RecordingStream, g: float, m: float, l: float, *,  # noqa: E741
@@ -265,6 +293,23 @@ def log_timings(rec: rr.RecordingStream, timings_ms: Mapping[str, float], t0: in
         rec.log(L.IDENTIFY_TIMINGS, rr.AnyValues(**{f"{k}_ms": float(v) for k, v in timings_ms.items()}))
 
 
+def log_identify_summary(rec: rr.RecordingStream, result, t0: int = 0) -> None:
+    """The run in words with its numbers rounded (Markdown, ``/identify/summary``, from ``t0``):
+    parameters, identified vs true ω, λ*, the prediction error and the total time."""
+    omega, true = result.identified_frequency, float(result.true_frequency)
+    lam = result.dominant_eigenvalue
+    rel = "" if omega is None else f" ({100.0 * (omega - true) / true:+.0f} %)"
+    lines = [f"**g = {result.g:.2f} m/s², m = {result.m:.2f} kg, l = {result.l:.2f} m**, seed {int(result.seed)}"
+             f"{'' if all(result.in_distribution.values()) else ' (out of the training range)'}",
+             "",
+             f"- identified ω = **{_number(omega)} rad/s**{rel}, true small-angle ω₀ = {true:.2f} rad/s",
+             f"- λ* = {'none (all real)' if lam is None else f'{lam.real:.3f} ± {abs(lam.imag):.3f}i, |λ*| = {abs(lam):.3f}'}",
+             f"- RMSE θ over the prediction: {result.rmse_theta:.3f} rad ({result.solver}, K = {int(result.samples)})",
+             f"- total {_number(result.timings.get('total'), 0)} ms"]
+    _at(rec, L.STEP, t0)
+    rec.log(L.IDENTIFY_SUMMARY, rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
+
+
 # -- MPC -------------------------------------------------------------------------------------
 def log_mpc_closed_loop(rec: rr.RecordingStream, states, torques, costs, m0: int = 0) -> None:
     """The closed loop: states (T+1, 2) of (θ rad, θ̇ rad/s) at ``m0 .. m0+T``, the torques
@@ -283,6 +328,7 @@ def log_mpc_closed_loop(rec: rr.RecordingStream, states, torques, costs, m0: int
     log_scalars(rec, L.MPC_TORQUE, both, _steps(m0, n), torques)
     log_scalars(rec, L.MPC_COST, both, _steps(m0, n), costs)
     log_scalars(rec, L.MPC_COST_TOTAL, both, _steps(m0, n), np.cumsum(costs))
+    log_scalars(rec, L.MPC_THETA_UP, both, _steps(m0, n + 1), from_upright(states[:, 0]))
     log_pendulum_poses(rec, L.MPC_PENDULUM, states[:, 0], _steps(m0, n + 1), timeline=L.MPC_STEP)
 
 
@@ -321,6 +367,40 @@ def log_mpc_plans(rec: rr.RecordingStream, plan_theta, plan_torque, *, length: f
     for k in planned:
         log_mpc_plan(rec, m0 + k, plan_theta[k], plan_torque[k], length=length)
     return np.asarray(planned, dtype=np.int64) + int(m0)
+
+
+def log_mpc_reference(rec: rr.RecordingStream, states, torques, costs, m0: int = 0) -> None:
+    """The same swing-up solved with the true dynamics, at the learned closed loop's steps:
+    θ from up (T+1,) from ``states (T+1, 2)``, torques (T,) or (T, 1) N·m and the running
+    sum of the stage costs (T,)."""
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim != 2 or states.shape[1] != 2 or len(states) < 1:
+        raise ValueError(f"reference states must be (T+1, 2) of (θ, θ̇), got {states.shape}")
+    n = len(states) - 1
+    torques = _vector("reference torques", torques, n)
+    costs = _vector("reference costs", costs, n)
+    both = (L.MPC_STEP, L.STEP)
+    log_scalars(rec, L.MPC_REFERENCE_THETA_UP, both, _steps(m0, n + 1), from_upright(states[:, 0]))
+    log_scalars(rec, L.MPC_REFERENCE_TORQUE, both, _steps(m0, n), torques)
+    log_scalars(rec, L.MPC_REFERENCE_COST_TOTAL, both, _steps(m0, n), np.cumsum(costs))
+
+
+def mpc_outcome_markdown(success: bool, total_cost: float, success_rule: str, *, excitation: str,
+                         reference_cost: float | None = None, reference_success: bool | None = None,
+                         g: float, m: float, l: float) -> str:  # noqa: E741
+    """The outcome of a swing-up in words, rounded: success, Gymnasium's return (minus the
+    summed cost) and, with a reference, its return and the cost of identifying."""
+    verdict = "✓ swung up and held" if success else "✗ not swung up"
+    lines = [f"**{verdict}** ({success_rule})", "",
+             f"- g = {g:.2f} m/s², m = {m:.2f} kg, l = {l:.2f} m, excitation {excitation}",
+             f"- return, learned MPC: **{-total_cost:.1f}**"]
+    if reference_cost is not None:
+        mark = "✓" if reference_success else "✗"
+        gap = total_cost - reference_cost
+        lines += [f"- return, true dynamics (iLQR): **{-reference_cost:.1f}** {mark}",
+                  f"- cost of identifying: **{gap:.1f}**" if gap >= 0 else
+                  f"- learned MPC ahead of iLQR by **{-gap:.1f}** (iLQR plans locally: no optimum)"]
+    return "\n".join(lines)
 
 
 def log_mpc_summary(rec: rr.RecordingStream, *, success: bool, total_cost: float, steps: int,
@@ -363,6 +443,7 @@ def log_identify_run(rec: rr.RecordingStream, result, t0: int = 0, frames=None) 
                         seed=int(result.seed), samples=int(result.samples), solver=str(result.solver),
                         in_distribution=bool(all(result.in_distribution.values())))
     log_timings(rec, result.timings, t0=t0)
+    log_identify_summary(rec, result, t0=t0)
     if frames is not None:
         log_camera_frames(rec, frames, _steps(t0, len(frames)))
 
@@ -383,5 +464,16 @@ def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
         "l": float(result.l), "seed": int(result.seed),
     }
     extra.update({f"{k}_ms": float(v) for k, v in result.timings.items()})
-    log_mpc_summary(rec, success=result.success, total_cost=float(np.sum(result.costs)),
-                    steps=len(states) - 1, m0=m0, **extra)
+    ref = getattr(result, "reference", None)
+    if ref is not None and len(ref.torques):
+        log_mpc_reference(rec, ref.states, ref.torques, ref.costs, m0=m0)
+        extra.update(reference_total_cost=float(np.sum(ref.costs)), reference_success=bool(ref.success),
+                     reference_controller=str(ref.controller))
+    total = float(np.sum(result.costs))
+    log_mpc_summary(rec, success=result.success, total_cost=total, steps=len(states) - 1, m0=m0, **extra)
+    _at(rec, L.MPC_STEP, m0)
+    rec.log(L.MPC_OUTCOME, rr.TextDocument(mpc_outcome_markdown(
+        bool(result.success), total, str(result.success_rule), excitation=str(result.excitation),
+        reference_cost=float(np.sum(ref.costs)) if ref is not None and len(ref.torques) else None,
+        reference_success=bool(ref.success) if ref is not None else None,
+        g=float(result.g), m=float(result.m), l=float(result.l)), media_type=rr.MediaType.MARKDOWN))

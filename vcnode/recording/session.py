@@ -29,15 +29,16 @@ import subprocess
 import tempfile
 import threading
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
 import rerun as rr
+import rerun.blueprint as rrb
 
 from vcnode.recording import layout as L
 from vcnode.recording.blueprint import build_blueprint
-from vcnode.recording.log import log_identify_run, log_mpc_run, log_scene_setup
+from vcnode.recording.log import log_identify_run, log_mpc_run, log_scene_setup, log_timelines
 
 #: keys of ``run_info`` that must be finite numbers: gravity (m/s²), mass (kg), length (m)
 REQUIRED_PARAMS = ("g", "m", "l")
@@ -65,14 +66,30 @@ def check_output_path(path: str | Path) -> Path:
     return path
 
 
+#: significant digits of the numbers in a recording's text (the values themselves keep theirs)
+TEXT_DIGITS = 4
+
+
+def rounded(value: object, digits: int = TEXT_DIGITS) -> object:
+    """``value`` with every float (also inside dicts and lists) rounded to ``digits``
+    significant digits, for text a person reads."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}") if math.isfinite(value) else value
+    if isinstance(value, Mapping):
+        return {k: rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v, digits) for v in value]
+    return value
+
+
 def _markdown(app_id: str, recording_id: str, run_info: Mapping[str, object]) -> str:
     lines = [f"# {app_id}", "", f"recording `{recording_id}`", ""]
     card = run_info.get("card")
     for key, value in run_info.items():
         if key != "card":
-            lines.append(f"- **{key}**: {value}")
+            lines.append(f"- **{key}**: {rounded(value)}")
     if card is not None:
-        lines += ["", "## model card", "", "```json", json.dumps(card, indent=2, default=str), "```"]
+        lines += ["", "## model card", "", "```json", json.dumps(rounded(card), indent=2, default=str), "```"]
     return "\n".join(lines)
 
 
@@ -85,13 +102,16 @@ def _scalar_values(run_info: Mapping[str, object]) -> dict[str, object]:
 
 
 def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object],
-                   recording_id: str | None = None) -> rr.RecordingStream:
+                   recording_id: str | None = None, *, timeline: str = L.STEP,
+                   eigenvalues: Sequence[complex] | None = None) -> rr.RecordingStream:
     """Start a recording that streams into ``path`` (a new or overwritten ``.rrd`` file).
 
     ``run_info`` must hold ``g`` (m/s²), ``m`` (kg) and ``l`` (m); anything else (seed,
     model path, solver, a ``card`` dict with the model card, ...) is kept too. They are
     logged as static data: ``/run/info`` (Markdown) and ``/run/params`` (values), and as the
-    recording's properties. The default blueprint goes into the file. Raises
+    recording's properties. The default blueprint goes into the file, opening on ``timeline``
+    (``step``: the identification; ``mpc_step``: the swing-up's tab) with the eigenvalue view
+    zoomed to ``eigenvalues`` (the λ to keep in view; default: near λ = 1). Raises
     :class:`RecordingError` for a bad path or missing/non-finite parameters.
     """
     path = check_output_path(path)
@@ -100,18 +120,21 @@ def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise RecordingError(f"run_info needs a finite number {name!r} (g in m/s², m in kg, l in m), got {value!r}")
     recording_id = recording_id or uuid.uuid4().hex
+    blueprint = build_blueprint(timeline, eigenvalues=eigenvalues)
     with _RERUN:
-        return _open_stream(path, app_id, run_info, recording_id)
+        return _open_stream(path, app_id, run_info, recording_id, blueprint)
 
 
-def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], recording_id: str) -> rr.RecordingStream:
+def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], recording_id: str,
+                 blueprint: rrb.Blueprint) -> rr.RecordingStream:
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     rec.set_log_tick_enabled(False)
     rec.set_log_time_enabled(False)
     try:
-        _save_with_blueprint(rec, path, app_id)
+        _save_with_blueprint(rec, path, app_id, blueprint)
     except Exception as exc:  # e.g. permission denied
         raise RecordingError(f"cannot write {str(path)!r}: {exc}") from exc
+    log_timelines(rec)  # first: the timeline the blueprint names exists from the file's start
     values = _scalar_values(run_info)
     rec.send_recording_name(str(run_info.get("name", path.stem)))
     rec.send_property("run", rr.AnyValues(**values))
@@ -122,8 +145,8 @@ def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], record
     return rec
 
 
-def _save_with_blueprint(rec: rr.RecordingStream, path: Path, app_id: str) -> None:
-    """``rec.save(path, default_blueprint=build_blueprint())`` without its leak: in rerun-sdk
+def _save_with_blueprint(rec: rr.RecordingStream, path: Path, app_id: str, blueprint: rrb.Blueprint) -> None:
+    """``rec.save(path, default_blueprint=blueprint)`` without its leak: in rerun-sdk
     0.41 that call builds a blueprint stream that is never released (a batcher and a stream
     thread per file, for good). Here the blueprint stream is built the same way, handed to the
     file sink and then disconnected, so it goes with its threads. Falls back to ``save`` if
@@ -135,10 +158,10 @@ def _save_with_blueprint(rec: rr.RecordingStream, path: Path, app_id: str) -> No
         stream = RecordingStream._from_native(bindings.new_blueprint(
             application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
         stream.set_time("blueprint", sequence=0)
-        build_blueprint().to_blueprint()._log_to_stream(stream)
+        blueprint.to_blueprint()._log_to_stream(stream)
         memory = stream.memory_recording()
     except (AttributeError, TypeError):  # another rerun-sdk: its own way
-        rec.save(path, default_blueprint=build_blueprint())
+        rec.save(path, default_blueprint=blueprint)
         return
     try:
         bindings.save(path=str(path), default_blueprint=memory.storage, recording=rec.to_native(), write_footer=True)

@@ -1,0 +1,407 @@
+"""One explorer tab: its GUI, its callbacks and the identification view, for one viser client.
+
+In the control panel: the lecture folder (presets, the step-through with next/back, the
+layout and presentation-scale toggles, reset camera), sliders for g, m, l (training range
+0.4–1.6 × nominal marked, 0.2–2 × allowed and flagged "out of distribution"), the seed,
+solver and posterior samples, and the buttons. Three plot panels (:mod:`app.layout`): the
+window and the prediction on one time axis with the torques below, the eigenvalues near
+λ = 1 with the identified and true frequency, and the swing-up (:mod:`app.mpc_stream`). The
+scene (:mod:`app.scene`) shows the pendulum, ghosts of the predicted motion and the tip paths.
+
+Nothing waits silently: every control change asks for a new identification (coalesced, see
+:mod:`app.session`); every button answers with a notification. A value the tab sends is
+checked against the API's limits (:mod:`app.limits`) first: a refused one leaves the session
+unchanged, puts the control back and says why in the status line. Writes to a tab's GUI and
+scene happen under :attr:`ExplorerTab.view_lock`, so the computing thread and the playback
+thread never interleave; the callbacks are registered only once the GUI and the scene exist.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from app import layout, presets, views, walkthrough
+from app import plot_style as S
+from app.limits import MAX_SAMPLES, MAX_SEED, PARAM_LIMITS, TRAINING_LIMITS
+from app.mpc_stream import MPCStream
+from app.playback import Playback
+from app.scenario import SOLVERS, IdentifyResult
+from app.scene import PendulumScene
+from app.session import ExplorerParams, Session
+
+INTRO = """**Few-shot system identification.** A pendulum is driven by random torques for 30 steps
+(1.5 s). From those 30 observations alone the model infers a *linear* system in a learned
+latent space, predicts what the pendulum does next, and swings it up with MPC."""
+
+STEP_EIGEN = """The identified discrete-time matrix A has eigenvalues λ. Inside the unit circle a mode
+decays; the angle of λ is how far the mode turns per step, so ω = |arg λ|/dt. Green: the true
+small-angle pendulum, exp(±iω₀dt) with ω₀ = √(3g/2l). Ringed: λ*, the oscillating mode that
+moves the rod most in the window."""
+
+#: the step-through's buttons
+BACK, NEXT = "◀ back", "next ▶"
+
+
+def _identify_key(p: ExplorerParams | IdentifyResult) -> tuple:
+    return (p.g, p.m, p.l, p.seed, p.solver, p.samples)
+
+
+class ExplorerTab:
+    """GUI, scene and callbacks of one browser tab. ``lecture``: start in the lecture layout."""
+
+    def __init__(self, client: viser.ClientHandle, session: Session, lecture: bool = False) -> None:
+        self.client = client
+        self.session = session
+        self.view_lock = threading.RLock()
+        self.playback = Playback(client.flush, name=f"playback-{session.session_id}")
+        self.lecture = lecture
+        self.scale = S.PRESENTATION if lecture else 1.0
+        self.mpc = MPCStream(self)
+        self.stage = -1  # the step-through's stage (-1: not started)
+        self._shown: IdentifyResult | None = None
+        self._identify_from_button = False
+        self._planet_draws = 0
+        self._build_gui()
+        self.scene = PendulumScene(client, self.session.params.l)
+        self.scene.frame(self.session.params.l, reset=True)
+        layout.apply(client.gui, self.panels, lecture)
+        self._wire_callbacks()  # last: a callback may run as soon as it is registered
+
+    # -- construction ---------------------------------------------------------------------------
+    def height(self, plot: str) -> int:
+        """Height (px) of ``plot`` in the current layout and scale."""
+        return layout.plot_height("lecture" if self.lecture else "compact", plot, self.scale)
+
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        p = self.session.params
+        gui.configure_theme(dark_mode=False, show_logo=False, show_share_button=False)
+        self.style = gui.add_html(S.stylesheet(self.scale))
+        gui.add_markdown(INTRO)
+        with gui.add_folder("Lecture"):
+            self.preset_buttons = gui.add_button_group("preset", presets.NAMES)
+            self.notice = gui.add_markdown("Pick a preset: each sets the sliders and says what to notice.")
+            self.stage_buttons = gui.add_button_group("step through (B / N)", (BACK, NEXT))
+            self.stage_text = gui.add_markdown("Step through a lecture with **next ▶**: excite → identify → "
+                                               "predict → control.")
+            self.lecture_toggle = gui.add_checkbox("lecture layout (L)", initial_value=self.lecture,
+                                                   hint="large plots side by side; off: one narrow column")
+            self.scale_toggle = gui.add_checkbox("presentation scale (P)", initial_value=self.scale > 1.0,
+                                                 hint="fonts ≥ 16 px and thick lines, for a projector")
+            self.camera_button = gui.add_button("Reset camera (C)", icon=viser.Icon.CAMERA)
+        self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="nominal pendulum, seed 0")
+        with gui.add_folder("1 · The pendulum"):
+            self.sliders: dict[str, viser.GuiSliderHandle] = {}
+            for name, unit, step in (("g", "m/s²", 0.1), ("m", "kg", 0.01), ("l", "m", 0.01)):
+                lo, hi = PARAM_LIMITS[name]
+                tlo, thi = TRAINING_LIMITS[name]
+                self.sliders[name] = gui.add_slider(
+                    f"{name} ({unit})", min=lo, max=hi, step=step, initial_value=float(getattr(p, name)),
+                    marks=((tlo, f"{tlo:g}"), (thi, f"{thi:g}")),
+                    hint=f"trained on {tlo:g}–{thi:g} {unit}; beyond is out of distribution")
+            self.ood = gui.add_markdown("")
+        with gui.add_folder("2 · Excite, identify, predict"):
+            self.seed = gui.add_number("seed", initial_value=p.seed, min=0, max=MAX_SEED, step=1)
+            self.new_excitation = gui.add_button("New excitation", icon=viser.Icon.WAVE_SINE,
+                                                 hint="next seed: new start state and torques")
+            self.solver = gui.add_dropdown("solver", SOLVERS, initial_value=p.solver)
+            self.samples = gui.add_slider("posterior samples K", min=0, max=MAX_SAMPLES, step=1,
+                                          initial_value=p.samples)
+            self.identify_button = gui.add_button("Identify", icon=viser.Icon.SEARCH)
+            self.play_button = gui.add_button("Play the motion", icon=viser.Icon.PLAYER_PLAY,
+                                              hint="replay window and prediction in real time")
+            self.timing = gui.add_markdown("")
+        with gui.add_folder("3 · Swing up with MPC"):
+            self.mpc.build_controls(gui, p)
+        self.playback_text = gui.add_markdown("")
+        self.status = gui.add_markdown("")
+        self._build_panels()
+
+    def _build_panels(self) -> None:
+        gui = self.client.gui
+        ident, scale = views.placeholder_identify(), self.scale
+        pred_panel, eigen_panel, mpc_panel = gui.add_panel(), gui.add_panel(), gui.add_panel()
+        self.panels = layout.Panels(pred_panel, eigen_panel, mpc_panel)
+        off = {"show": False}
+        with pred_panel.add_tab("Window → prediction", viser.Icon.CHART_LINE):
+            data, series, bands, scales, axes = views.timeline_plot(ident, scale)
+            self.timeline_plot = gui.add_uplot(data, series, bands=bands, scales=scales, axes=axes, legend=off,
+                                               height=self.height("timeline"))
+            self.timeline_legend = gui.add_html(views.timeline_legend(ident, scale, "waiting for the first identification…"))
+            data, series, scales, axes = views.torque_strip(ident, scale)
+            self.torque_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off,
+                                             height=self.height("torque"))
+            self.torque_legend = gui.add_html(views.torque_legend(scale))
+            with gui.add_folder("θ̇: predicted vs true", expand_by_default=False):
+                data, series, bands, scales, axes = views.theta_dot_plot(ident, scale)
+                self.theta_dot_plot = gui.add_uplot(data, series, bands=bands, scales=scales, axes=axes,
+                                                    legend=off, height=self.height("theta_dot"))
+                self.theta_dot_legend = gui.add_html(views.theta_dot_legend(ident, scale))
+        with eigen_panel.add_tab("Eigenvalues", viser.Icon.CHART_DOTS):
+            data, series, scales, axes = views.eigen_plot(ident, scale)
+            self.eigen_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off,
+                                            cursor={"show": False}, aspect=1.0)
+            self.eigen_legend = gui.add_html(views.eigen_legend(ident, scale))
+            self.frequency = gui.add_markdown("")
+            with gui.add_folder("what the eigenvalues mean", expand_by_default=False):
+                gui.add_markdown(STEP_EIGEN)
+        self.mpc.build_panel(gui, mpc_panel)
+
+    def _controls(self) -> dict[str, Any]:
+        return {**self.sliders, "seed": self.seed, "solver": self.solver, "samples": self.samples,
+                "excitation": self.mpc.excitation}
+
+    def _wire_callbacks(self) -> None:
+        controls = self._controls()
+        for name, handle in controls.items():
+            handle.on_update(self._control_callback(name, handle, identify=name != "excitation"))
+        # a value the tab sent while its GUI was being built reached the control but no callback
+        p = self.session.params
+        early = {name: handle.value for name, handle in controls.items() if handle.value != getattr(p, name)}
+        if early:
+            self._changed(False, **early)  # checked like any other; the tab's first identification follows
+        self.new_excitation.on_click(lambda _e: self._next_seed())
+        self.identify_button.on_click(lambda _e: self.request_identify(from_button=True))
+        self.play_button.on_click(lambda _e: self.play_identify())
+        self.reset_button.on_click(lambda _e: self._reset())
+        self.camera_button.on_click(lambda _e: self.reset_camera())
+        self.preset_buttons.on_click(lambda _e: self.apply_preset(str(self.preset_buttons.value)))
+        self.stage_buttons.on_click(lambda _e: self.go_to_stage(self.stage + (1 if self.stage_buttons.value == NEXT
+                                                                              else -1)))
+        self.mpc.wire()
+        self.lecture_toggle.on_update(lambda e: self.set_lecture(bool(self.lecture_toggle.value))
+                                      if getattr(e, "client", None) is not None else None)
+        self.scale_toggle.on_update(lambda e: self.set_scale(S.PRESENTATION if self.scale_toggle.value else 1.0)
+                                    if getattr(e, "client", None) is not None else None)
+        gui = self.client.gui
+        gui.add_command("Toggle presentation scale", hotkey="P").on_trigger(
+            lambda _e: self.set_scale(1.0 if self.scale > 1.0 else S.PRESENTATION))
+        gui.add_command("Toggle lecture layout", hotkey="L").on_trigger(lambda _e: self.set_lecture(not self.lecture))
+        gui.add_command("Reset camera", hotkey="C").on_trigger(lambda _e: self.reset_camera())
+        gui.add_command("Next lecture stage", hotkey="N").on_trigger(lambda _e: self.go_to_stage(self.stage + 1))
+        gui.add_command("Previous lecture stage", hotkey="B").on_trigger(lambda _e: self.go_to_stage(self.stage - 1))
+        self.client.camera.on_update(self._camera_moved)
+
+    def _camera_moved(self, camera: Any) -> None:
+        self.session.note_view(camera_position=[round(float(v), 5) for v in camera.position],
+                               camera_look_at=[round(float(v), 5) for v in camera.look_at])
+
+    # -- feedback -------------------------------------------------------------------------------
+    def toast(self, title: str, body: str, color: str | None = None) -> None:
+        """A notification that closes itself: every button says that it ran."""
+        try:
+            self.client.add_notification(title, body, auto_close_seconds=3.0, with_close_button=True, color=color)
+        except Exception:  # the tab is closing
+            pass
+
+    def say(self, text: str) -> None:
+        """One line in the status field."""
+        with self.view_lock:
+            self.status.content = text
+
+    # -- callbacks ------------------------------------------------------------------------------
+    def _control_callback(self, name: str, handle: Any, identify: bool) -> Callable[[Any], None]:
+        def callback(event: Any) -> None:
+            if getattr(event, "client", None) is None:  # the server wrote the value (reset, next seed)
+                return
+            self._changed(identify, **{name: handle.value})
+        return callback
+
+    def _changed(self, identify: bool = True, **changes: Any) -> None:
+        try:
+            self.session.update(**changes)
+        except ValueError as exc:  # outside the API's limits: keep the session, put the control back
+            self._show_controls(self.session.params)
+            self.say(f"**⚠ refused:** {exc}")
+            return
+        self.mpc.mark_stale()
+        if identify:
+            self.request_identify()
+
+    def _show_controls(self, p: ExplorerParams) -> None:
+        """Set every control to the session's parameters ``p`` (no callback reacts)."""
+        for name, slider in self.sliders.items():
+            slider.value = float(getattr(p, name))
+        self.seed.value = p.seed
+        self.solver.value = p.solver
+        self.samples.value = p.samples
+        self.mpc.excitation.value = p.excitation
+
+    def _next_seed(self) -> None:
+        seed = int(self.session.params.seed) + 1
+        try:
+            self.session.update(seed=seed)
+        except ValueError as exc:  # past the largest seed
+            self.say(f"**⚠ refused:** {exc}")
+            return
+        self.seed.value = seed
+        self.toast("New excitation", f"seed {seed}: new start state and torques")
+        self.mpc.mark_stale()
+        self.request_identify()
+
+    def _reset(self) -> None:
+        self._show_controls(self.session.reset())
+        self.toast("Reset", "nominal pendulum, seed 0")
+        self.mpc.mark_stale()
+        self.request_identify()
+
+    def apply_preset(self, name: str) -> None:
+        """Set the sliders to the preset ``name``, say what to notice, identify."""
+        try:
+            if name == "unknown planet":
+                self._planet_draws += 1
+            chosen = presets.preset(name, draw=self._planet_draws)
+            p = self.session.update(g=chosen.g, m=chosen.m, l=chosen.l, seed=chosen.seed)
+        except ValueError as exc:
+            self.say(f"**⚠ refused:** {exc}")
+            return
+        self._show_controls(p)
+        with self.view_lock:
+            self.notice.content = f"**{chosen.name}** ({views.ran_with(p.g, p.m, p.l, p.seed)}): {chosen.notice}"
+        self.toast(f"Preset: {chosen.name}", chosen.notice)
+        self.mpc.mark_stale()
+        self.request_identify()
+
+    def go_to_stage(self, index: int) -> None:
+        """Enter stage ``index`` of the step-through (clamped): say what to notice, do its action."""
+        stage_index = walkthrough.clamp(index)
+        stage = walkthrough.STAGES[stage_index]
+        self.stage = stage_index
+        with self.view_lock:
+            self.stage_text.content = walkthrough.stage_markdown(stage_index)
+        self.session.note_view(stage=stage.name)
+        self.toast(f"Stage {stage_index + 1} / {len(walkthrough.STAGES)}: {stage.name}", stage.notice)
+        if stage.action == "play_window":
+            self.play_identify(window_only=True)
+        elif stage.action == "identify":
+            self.request_identify(from_button=True)
+        elif stage.action == "play_prediction":
+            self.play_identify()
+        else:
+            self.mpc.request()
+
+    def set_lecture(self, lecture: bool) -> None:
+        """Switch between the lecture and the compact layout."""
+        with self.view_lock, self.client.atomic():
+            self.lecture = lecture
+            self.lecture_toggle.value = lecture
+            layout.apply(self.client.gui, self.panels, lecture)
+            self._restyle()
+        self.toast("Layout", "lecture: large plots side by side" if lecture else "compact: one column of plots")
+
+    def set_scale(self, scale: float) -> None:
+        """Switch the presentation scale (fonts and lines) on (``PRESENTATION``) or off (1)."""
+        with self.view_lock, self.client.atomic():
+            self.scale = scale
+            self.scale_toggle.value = scale > 1.0
+            self.style.content = S.stylesheet(scale)
+            self._restyle()
+        self.toast("Presentation scale", "on: fonts ≥ 16 px, thick lines" if scale > 1.0 else "off")
+
+    def reset_camera(self) -> None:
+        with self.view_lock:
+            self.scene.frame(self.session.params.l, reset=True)
+        self.toast("Camera", "back to the side view of the swing plane")
+
+    def request_identify(self, from_button: bool = False) -> None:
+        """Recompute the identification with the tab's current parameters (coalesced)."""
+        self.playback.stop()
+        self._identify_from_button = from_button
+        p = self.session.params
+        with self.view_lock:
+            if self._shown is not None and _identify_key(self._shown) != _identify_key(p):
+                self.timeline_legend.content = views.timeline_legend(
+                    self._shown, self.scale, f"⏳ identifying {views.ran_with(p.g, p.m, p.l, p.seed)}…")
+        self.session.request("identify", self.show_identify)
+
+    # -- views ----------------------------------------------------------------------------------
+    def show_identify(self, result: IdentifyResult | Exception) -> None:
+        """Publish an identification to this tab's GUI and scene (one atomic update)."""
+        if isinstance(result, Exception):
+            self.say(f"**⚠ identification failed:** {result}")
+            return
+        self.playback.stop()
+        again = self._shown is not None and _identify_key(self._shown) == _identify_key(result)
+        with self.view_lock, self.client.atomic():
+            self._draw_identify(result, restyle=self._shown is None or self._shown.samples != result.samples)
+            self._shown = result
+            self.ood.content = views.ood_markdown(result.in_distribution, TRAINING_LIMITS)
+            self.status.content = f"identified {views.ran_with(result.g, result.m, result.l, result.seed)} in " \
+                                  f"{result.timings['total']:.0f} ms"
+            self.scene.show_identify(result)
+            if self.scene.framed_length != result.l:
+                self.scene.frame(result.l)
+        self.client.flush()
+        if self._identify_from_button:
+            self._identify_from_button = False
+            self.toast("Identify", ("nothing changed: the same window gives the same result" if again else
+                                    "done") + f" ({result.timings['total']:.0f} ms)")
+
+    def _draw_identify(self, r: IdentifyResult, restyle: bool = False) -> None:
+        scale = self.scale
+        data, series, bands, scales, axes = views.timeline_plot(r, scale)
+        self.timeline_plot.data = data
+        if restyle:
+            self.timeline_plot.series, self.timeline_plot.bands, self.timeline_plot.axes = series, bands, axes
+            self.timeline_plot.height = self.height("timeline")
+        data, series, scales, axes = views.torque_strip(r, scale)
+        self.torque_plot.data = data
+        if restyle:
+            self.torque_plot.series, self.torque_plot.axes = series, axes
+            self.torque_plot.height = self.height("torque")
+        data, series, bands, scales, axes = views.theta_dot_plot(r, scale)
+        self.theta_dot_plot.data = data
+        if restyle:
+            self.theta_dot_plot.series, self.theta_dot_plot.axes = series, axes
+            self.theta_dot_plot.height = self.height("theta_dot")
+        data, series, scales, axes = views.eigen_plot(r, scale)
+        self.eigen_plot.data = data
+        self.eigen_plot.scales = scales
+        if restyle:
+            self.eigen_plot.series, self.eigen_plot.axes = series, axes
+            self.torque_legend.content = views.torque_legend(scale)
+            self.theta_dot_legend.content = views.theta_dot_legend(r, scale)
+        self.eigen_legend.content = views.eigen_legend(r, scale)
+        self.frequency.content = views.frequency_markdown(r)
+        self.timing.content = views.timing_markdown(r)
+        self.timeline_legend.content = views.timeline_legend(r, scale)
+
+    def _restyle(self) -> None:
+        """Re-send series, axes and heights after a change of scale or layout."""
+        if self._shown is not None:
+            self._draw_identify(self._shown, restyle=True)
+        self.mpc.restyle()
+
+    # -- playback of an identification --------------------------------------------------------------
+    def play_identify(self, window_only: bool = False) -> None:
+        """Replay the last identification in real time with a step/time counter
+        (``window_only``: the 30 observed steps and no more)."""
+        result = self.session.identify_result
+        if result is None:
+            return
+        self.toast("Play the motion", "the observed window" if window_only else
+                   "window, then the true rod and the predicted ghost side by side")
+        self.playback.start(self._play_identify, result, window_only)
+
+    def _play_identify(self, r: IdentifyResult, window_only: bool) -> None:
+        window = len(r.window_state)
+        steps = window + 1 if window_only else PendulumScene.replay_steps(r)
+
+        def frame(k: int) -> None:
+            with self.view_lock, self.client.atomic():
+                self.scene.show_replay_pose(r, k)
+                phase = "window (observed)" if k < window else "prediction vs truth"
+                self.playback_text.content = f"▶ **step {k + 1} / {steps}** · t = {(k - window) * r.dt:+.2f} s · {phase}"
+
+        self.playback.paced(steps, r.dt, frame)
+        with self.view_lock:  # back to the still picture
+            self.scene.show_identify(r)
+            self.playback_text.content = ""
+
+    def close(self) -> None:
+        self.playback.stop()
+        self.session.close()
