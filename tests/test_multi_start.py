@@ -51,7 +51,9 @@ def test_multi_start_applies_a_plan_no_costlier_than_the_shifted_start(pendulum_
     zero, terminal = _planned_zero(single, obs), single.shaping.terminal(obs)
     cost_single = single.planner.plan_cost(A, B, o, z0, info_single.plan, zero, terminal)
     cost_multi = single.planner.plan_cost(A, B, o, z0, info_multi.plan, zero, terminal)
-    assert np.all(cost_multi <= cost_single + 1e-9 * np.abs(cost_single))
+    # (the multi-start controller plans its shifted start in a larger batch of rows, whose float32
+    # decoder calls round differently: its shifted plan's cost can be ~1e-6 relative above the single one's)
+    assert np.all(cost_multi <= cost_single + 1e-5 * np.abs(cost_single))
     assert np.any(cost_multi < 0.99 * cost_single)  # another start won somewhere
     np.testing.assert_array_equal(u_multi, info_multi.plan[:, 0])
     assert np.all(np.abs(u_multi) <= 2.0)

@@ -147,7 +147,7 @@ def condense_lifted(lifted: LiftedDynamics, z_ref: np.ndarray, J: np.ndarray, rh
     E, H, nz, n = G.shape
     nu = n // H
     J = np.asarray(J, dtype=np.float64)
-    err = free - np.broadcast_to(np.asarray(z_ref, dtype=np.float64), (E, H, nz))
+    err = free - np.asarray(z_ref, dtype=np.float64)  # z_ref (E, H, nz) or broadcastable to it
     root = np.sqrt(np.asarray(rho, dtype=np.float64)[:, : H - 1, None, None])
     rows = np.concatenate([J[:, : H - 1] @ G[:, : H - 1], root * G[:, : H - 1]], axis=2)  # (E, H-1, p+nz, n)
     res = np.concatenate([J[:, : H - 1] @ err[:, : H - 1, :, None], root * err[:, : H - 1, :, None]], axis=2)
@@ -155,10 +155,9 @@ def condense_lifted(lifted: LiftedDynamics, z_ref: np.ndarray, J: np.ndarray, rh
     Mt = rows.transpose(0, 2, 1)
     QG = np.asarray(Qf, dtype=np.float64) @ G[:, H - 1]  # (E, nz, n)
     P = Mt @ rows + G[:, H - 1].transpose(0, 2, 1) @ QG
-    R = np.broadcast_to(np.asarray(R, dtype=np.float64), (E, nu, nu))
     blocks = P.reshape(E, H, nu, H, nu)
     idx = np.arange(H)
-    blocks[:, idx, :, idx, :] += R[None]  # R̄ on the diagonal blocks (the indexed view is (H, E, nu, nu))
+    blocks[:, idx, :, idx, :] += np.asarray(R, dtype=np.float64)  # R̄ on the diagonal blocks: the view is (H, E, nu, nu)
     q = Mt @ res + QG.transpose(0, 2, 1) @ err[:, H - 1, :, None]
     P = P + P.transpose(0, 2, 1)  # = 2 · its symmetric part
     gamma = G.reshape(E, H * nz, n) if with_gamma else None

@@ -131,7 +131,7 @@ def context_excitation(obs_history: np.ndarray, u_history: np.ndarray) -> np.nda
 
 def _finite(*arrays: np.ndarray) -> np.ndarray:
     """(E,) rows finite in every array."""
-    return np.logical_and.reduce([np.all(np.isfinite(a.reshape(len(a), -1)), axis=1) for a in arrays])
+    return np.logical_and.reduce([np.isfinite(a.reshape(len(a), -1)).all(axis=1) for a in arrays])
 
 
 class LatentMPC:

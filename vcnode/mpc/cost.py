@@ -101,8 +101,7 @@ def riccati_terminal(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndar
             X = Qb + At @ XA - BtXA.transpose(0, 2, 1) @ gain
         X = 0.5 * (X + X.transpose(0, 2, 1))
     norm_q = np.linalg.norm(Qb, axis=(1, 2))
-    bad = ~np.all(np.isfinite(X), axis=(1, 2))
-    bad |= np.linalg.norm(np.nan_to_num(X), axis=(1, 2)) > max_ratio * norm_q
+    bad = ~(np.linalg.norm(X, axis=(1, 2)) <= max_ratio * norm_q)  # NaN and inf norms are bad too
     X[bad] = Qb[bad]
     return X
 

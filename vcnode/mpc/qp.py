@@ -210,7 +210,7 @@ class LatentQP:
         prev = self.last_plan if previous_plan is None else previous_plan
         state_bounds = z_low is not None or z_high is not None
         try:
-            if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
+            if not (np.isfinite(P).all() and np.isfinite(q).all()):
                 return self._fail("invalid_input: non-finite value in the condensed QP", None, t0, prev)
             l_u, u_u = self._l_box, self._u_box
             if state_bounds and gamma is None:
@@ -236,7 +236,8 @@ class LatentQP:
             warm = self.safe_plan(prev) if warm_plan is None else warm_plan
             y = self._last_dual.get(state_bounds)
             if warm_dual is not None:
-                ws.solver.warm_start(x=warm.reshape(-1), y=np.nan_to_num(np.asarray(warm_dual, dtype=np.float64)))
+                y0 = np.asarray(warm_dual, dtype=np.float64)
+                ws.solver.warm_start(x=warm.reshape(-1), y=np.where(np.isfinite(y0), y0, 0.0))
             elif y is not None and previous_plan is None:
                 ws.solver.warm_start(x=warm.reshape(-1), y=y)
             else:
@@ -245,7 +246,7 @@ class LatentQP:
         except Exception as exc:  # noqa: BLE001
             return self._fail(f"error: {type(exc).__name__}: {exc}", None, t0, prev)
         status = str(res.info.status)
-        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x))
+        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.isfinite(res.x).all()
         if not ok:
             return self._fail(status, None, t0, prev, iterations=int(res.info.iter))
         plan = np.clip(np.asarray(res.x, dtype=np.float64).reshape(H, nu), self.u_low, self.u_high)
