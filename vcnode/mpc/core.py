@@ -6,7 +6,8 @@ At every control step, for each of ``E`` instances of a task (:class:`vcnode.mpc
    observed ``(x, u)`` pairs (one batched model call, the only call that is guarded: a failure
    gives every instance the safe action and is counted in :attr:`LatentMPC.model_failures`).
    A window in which nothing moves (:func:`context_excitation` below ``min_excitation``)
-   identifies nothing, so such an instance keeps the system from its last informative window.
+   identifies nothing, so such an instance is not identified and keeps the system from its last
+   informative window.
 2. **Correct the offset** where the instance has been in the task's near-target region for
    the last ``offset_steps`` observations: a constant input disturbance ``d̂``, the least-squares
    fit of the model's one-step latent residuals over those transitions, is added as ``B d̂`` to
@@ -211,17 +212,20 @@ class LatentMPC:
         A, B = np.full((E, nz, nz), np.nan), np.full((E, nz, nu), np.nan)
         o, z0 = np.full((E, nz), np.nan), np.full((E, nz), np.nan)
         error = None
+        reused = self._reuses(xh, uh)
+        new = ok & ~reused  # the gate keeps the others' models: identifying them would be thrown away
         if ok.any():
             try:
-                ident = self.shaping.identify(self.model, xh, uh, ok)
+                ident = self.shaping.identify(self.model, xh, uh, new) if new.any() else None
                 z_ok = self.model.encode(obs[ok])
             except Exception as exc:  # noqa: BLE001 - the guarded model call; counted and reported
                 error = f"model_error: {type(exc).__name__}: {exc}"
                 self.model_failures += 1
             else:
-                A[ok], B[ok], o[ok] = ident.A_d, ident.B_d, ident.o_d
+                if ident is not None:
+                    A[new], B[new], o[new] = ident.A_d, ident.B_d, ident.o_d
                 z0[ok] = z_ok
-        A, B, o, reused = self._gate(xh, uh, A, B, o)
+        A, B, o = self._gate(A, B, o, reused)
         self.shaping.identified(A, B, o)
         k = min(cfg.offset_steps, xh.shape[1])
         near = np.all(task.near_target(np.concatenate([xh[:, xh.shape[1] - k:], obs[:, None]], axis=1)), axis=1)
@@ -299,24 +303,27 @@ class LatentMPC:
         d[ok] = np.einsum("eij,ej->ei", b, dhat)
         return d
 
-    def _gate(self, xh, uh, A, B, o):
-        """The persistent-excitation gate: the systems to use and which instances reused their kept one (E,)."""
-        E = len(A)
-        if self.models is None or len(self.models[0]) != E:
+    def _reuses(self, xh, uh) -> np.ndarray:
+        """(E,) the instances whose window is uninformative (the persistent-excitation gate) and
+        that have a kept model to plan with instead."""
+        E = len(xh)
+        if self.models is None or len(self.models[0]) != E or self.config.min_excitation <= 0:
+            return np.zeros(E, dtype=bool)
+        return (context_excitation(xh, uh) < self.config.min_excitation) & _finite(self.models[0])
+
+    def _gate(self, A, B, o, reuse):
+        """The systems to plan with: the kept ones where ``reuse (E,)``, else the new ones,
+        which are kept where finite (all of them on an episode's first step)."""
+        if self.models is None or len(self.models[0]) != len(A):
             self.models = (A.copy(), B.copy(), o.copy())
-            return A, B, o, np.zeros(E, dtype=bool)
-        if self.config.min_excitation > 0:
-            reuse = context_excitation(xh, uh) < self.config.min_excitation
-        else:
-            reuse = np.zeros(E, dtype=bool)
+            return A, B, o
         kA, kB, ko = self.models
-        reuse &= _finite(kA)
         keep = ~reuse & _finite(A, B, o)
         kA[keep], kB[keep], ko[keep] = A[keep], B[keep], o[keep]
         A = np.where(reuse[:, None, None], kA, A)
         B = np.where(reuse[:, None, None], kB, B)
         o = np.where(reuse[:, None], ko, o)
-        return A, B, o, reuse
+        return A, B, o
 
     def _previous(self, i: int) -> np.ndarray | None:
         p = self.plans[i] if self.plans is not None and i < len(self.plans) else None
