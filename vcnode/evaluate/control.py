@@ -30,7 +30,8 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
   ``success_cadm`` (fraction in [0, 1]), ``success_strict`` (fraction), ``return_mean``,
   ``return_std`` (Gymnasium return: minus the summed cost over all 200 steps, ≤ 0),
   ``safe_action_rate`` (fraction of controlled steps that took the QP's safe action; 0 for
-  the references), ``n`` (episodes)
+  the references), ``model_failures`` (steps whose guarded model call failed),
+  ``budget_cuts`` (steps the ``time_budget_ms`` setting cut short; 0 without one), ``n`` (episodes)
 - ``by_gravity_torque``: ``{start: {controller: [bin, ...]}}``, the same metrics per bin of
   the peak gravity torque m·g·l/2 (N·m; bins 0–4, 4–5, 5–6, 6–8, 8+): ``{"lo", "hi" (null for
   the last), "n", "success_cadm", "success_strict", "return_mean"}`` (null where n is 0;
