@@ -80,14 +80,12 @@ class LatentMPCConfig:
     min_excitation: float = 0.1
     #: offset-free correction from this many observed transitions in the near-target region (0: off)
     offset_steps: int = 5
-    #: instances condensed together (memory: chunk · starts · (H·nz)·(H·nu) floats)
-    chunk: int = 512
     #: wall-clock budget of one step in ms (0: none); off by default, since with it a plan depends on the machine's speed
     time_budget_ms: float = 0.0
     qp: QPSettings = field(default_factory=QPSettings)
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "history", "sqp_iterations", "chunk"):
+        for name in ("horizon", "history", "sqp_iterations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         for name in ("ridge", "terminal_doublings", "min_excitation", "offset_steps", "time_budget_ms"):
@@ -142,10 +140,14 @@ class LatentMPC:
     needs_history = True
 
     def __init__(self, model: IdentifyingModel, task: Task, config: LatentMPCConfig | None = None,
-                 warm_up: bool = True) -> None:
+                 warm_up: bool = True, chunk: int = 512) -> None:
         """``warm_up``: run one step on a still window at the task's target and forget it, so
         that the first real step pays none of the one-off costs (OSQP's setup, torch's and
-        BLAS's first calls), as a real-time loop needs."""
+        BLAS's first calls), as a real-time loop needs. ``chunk``: instances planned together
+        (memory: chunk · starts · (H·nz)·(H·nu) floats), a memory bound, not a control setting."""
+        if chunk < 1:
+            raise ValueError(f"chunk must be at least 1, got {chunk}")
+        self.chunk = int(chunk)
         self.model, self.task = model, task
         self.config = cfg = config or LatentMPCConfig()
         self.nz, self.nu = int(model.latent_dim), int(task.act_dim)
@@ -246,8 +248,8 @@ class LatentMPC:
                 zero[near] = round_trip_target(self.model, task, obs[near])
             explore = self.shaping.explore(obs)
             terminal = self.shaping.terminal(obs)
-            for lo in range(0, E, cfg.chunk):
-                sl = slice(lo, min(E, lo + cfg.chunk))
+            for lo in range(0, E, self.chunk):
+                sl = slice(lo, min(E, lo + self.chunk))
                 tc = time.perf_counter()
                 finite = _finite(A[sl], B[sl], o[sl], z0[sl])
                 Ac, Bc = np.where(finite[:, None, None], A[sl], 0.0), np.where(finite[:, None, None], B[sl], 0.0)
