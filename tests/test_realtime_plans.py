@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from data.record_plans import replan
 from vcnode.mpc.tasks import latent_mpc
 
 pytestmark = pytest.mark.closed_loop
@@ -27,23 +28,13 @@ RECORDED = Path(__file__).parent / "data" / "latent_mpc_plans_pre_realtime.npz"
 APART = 1e-3  # N·m
 
 
-def _replan(controller, obs: np.ndarray, u: np.ndarray, steps: range) -> np.ndarray:
-    """Plans ``(len(steps), H)`` of ``controller`` driven through one recorded episode."""
-    controller.reset(1)
-    out = []
-    for t in steps:
-        _, info = controller.act_batch(obs[None, t - 30:t], u[None, t - 30:t, None], obs[None, t])
-        out.append(info.plan[0, :, 0])
-    return np.stack(out)
-
-
 @pytest.fixture(scope="module")
 def plans(shipped_predictor):
     """(today's, recorded, recorded from perturbed observations), each (12, 170, H)."""
     ref = np.load(RECORDED)
     controller = latent_mpc(shipped_predictor)
     steps = range(30, ref["u"].shape[1])
-    ours = np.stack([_replan(controller, ref["obs"][i], ref["u"][i], steps) for i in range(len(ref["obs"]))])
+    ours = np.stack([replan(controller, ref["obs"][i], ref["u"][i], steps) for i in range(len(ref["obs"]))])
     return ours, ref["plans"][:, 30:].astype(np.float64), ref["plans_perturbed"][:, 30:].astype(np.float64)
 
 

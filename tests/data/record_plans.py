@@ -11,7 +11,8 @@ How much plans move with the last digits: ``plans_perturbed`` are the same contr
 when it is driven (teacher forcing, :func:`replan`) through the observations multiplied by
 ``1 + 1e-6 ε``, ``ε ~ N(0, 1)`` (seed 0), far below any sensor's noise.
 
-Run from a tree of the code to record (the file was written by commit 87457e7, the last one
+``replan`` is also what the test drives today's controller with. Run from a tree of the code
+to record (the file was written by commit 87457e7, the last one
 before the real-time control step)::
 
     PYTHONPATH=<tree> python tests/data/record_plans.py <out.npz>
@@ -29,8 +30,6 @@ from vcnode.mpc.excitation import make_excitation
 from vcnode.mpc.tasks import latent_mpc
 from vcnode.systems.pendulum import Pendulum
 
-torch.set_num_threads(1)
-
 
 def replan(controller, obs: np.ndarray, u: np.ndarray, steps: range) -> np.ndarray:
     """Plans ``(len(steps), H)`` of ``controller`` driven through one recorded episode
@@ -43,34 +42,38 @@ def replan(controller, obs: np.ndarray, u: np.ndarray, steps: range) -> np.ndarr
     return np.stack(out)
 
 
-system = Pendulum()
-params, starts, _ = draw_instances(system, 6, 4444, 30)
-controller = latent_mpc(Predictor.load("assets/models/mujoco-pendulum-vcnodeti"))
-H = controller.config.horizon
-plans_now: list[np.ndarray] = []
-act = controller.act_batch
+def main(out: str) -> None:
+    torch.set_num_threads(1)
+    system = Pendulum()
+    params, starts, _ = draw_instances(system, 6, 4444, 30)
+    controller = latent_mpc(Predictor.load("assets/models/mujoco-pendulum-vcnodeti"))
+    H = controller.config.horizon
+    plans_now: list[np.ndarray] = []
+    act = controller.act_batch
+
+    def recording(*args):
+        u, info = act(*args)
+        plans_now.append(info.plan[0, :, 0].copy())
+        return u, info
+
+    controller.act_batch = recording
+    obs, u, plans = [], [], []
+    for start in ("gym", "down"):
+        for i in range(len(params)):
+            plans_now.clear()
+            ep = run_batch(system, params[i:i + 1], starts[start][i:i + 1], controller, steps=200,
+                           excitation=make_excitation("pump", 1, 0, 30), history=30)
+            p = np.full((200, H), np.nan)
+            p[ep.excitation_steps:] = np.stack(plans_now)
+            obs.append(ep.obs[0]), u.append(ep.u[0, :, 0]), plans.append(p)
+    controller.act_batch = act
+    obs, u, plans = np.stack(obs), np.stack(u), np.stack(plans)
+    noisy = obs * (1 + 1e-6 * np.random.default_rng(0).standard_normal(obs.shape))
+    perturbed = np.full_like(plans, np.nan)
+    perturbed[:, 30:] = np.stack([replan(controller, noisy[i], u[i], range(30, 200)) for i in range(len(obs))])
+    np.savez_compressed(out, params=params, obs=obs, u=u, plans=plans.astype(np.float32),
+                        plans_perturbed=perturbed.astype(np.float32))
 
 
-def recording(*args):
-    u, info = act(*args)
-    plans_now.append(info.plan[0, :, 0].copy())
-    return u, info
-
-
-controller.act_batch = recording
-obs, u, plans = [], [], []
-for start in ("gym", "down"):
-    for i in range(len(params)):
-        plans_now.clear()
-        ep = run_batch(system, params[i:i + 1], starts[start][i:i + 1], controller, steps=200,
-                       excitation=make_excitation("pump", 1, 0, 30), history=30)
-        p = np.full((200, H), np.nan)
-        p[ep.excitation_steps:] = np.stack(plans_now)
-        obs.append(ep.obs[0]), u.append(ep.u[0, :, 0]), plans.append(p)
-controller.act_batch = act
-obs, u, plans = np.stack(obs), np.stack(u), np.stack(plans)
-noisy = obs * (1 + 1e-6 * np.random.default_rng(0).standard_normal(obs.shape))
-perturbed = np.full_like(plans, np.nan)
-perturbed[:, 30:] = np.stack([replan(controller, noisy[i], u[i], range(30, 200)) for i in range(len(obs))])
-np.savez_compressed(sys.argv[1], params=params, obs=obs, u=u, plans=plans.astype(np.float32),
-                    plans_perturbed=perturbed.astype(np.float32))
+if __name__ == "__main__":
+    main(sys.argv[1])

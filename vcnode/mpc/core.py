@@ -42,7 +42,7 @@ from threadpoolctl import ThreadpoolController
 
 from vcnode.mpc.cost import decoded_target, round_trip_target
 from vcnode.mpc.qp import LatentQP, QPSettings
-from vcnode.mpc.sqp import SQPPlanner, check_starts, no_plan, rollout
+from vcnode.mpc.sqp import SQPPlanner, check_starts, no_plan
 from vcnode.mpc.task import Task
 
 
@@ -248,6 +248,7 @@ class LatentMPC:
                 zero[near] = round_trip_target(self.model, task, obs[near])
             explore = self.shaping.explore(obs)
             terminal = self.shaping.terminal(obs)
+            chunks = []
             for lo in range(0, E, self.chunk):
                 sl = slice(lo, min(E, lo + self.chunk))
                 tc = time.perf_counter()
@@ -265,8 +266,10 @@ class LatentMPC:
                 qp_s[sl] += best.qp_s
                 osqp_s[sl] += best.osqp_s
                 n_solves[sl] += best.n_solves
+                chunks.append((sl, finite, best.lifted))
             plans[:, 0] = self.shaping.filter_action(plans[:, 0], obs)
-            z_pred = rollout(A, B, o, z0, plans)
+            for sl, finite, lifted in chunks:  # the chunk's lifted dynamics: no second rollout loop
+                z_pred[sl] = np.where(finite[:, None, None], lifted.rollout(plans[sl]), np.nan)
         self.plans, self.duals = plans, duals
         self.budget_cuts += int(cut.any())
         info = StepInfo(identify_s=identify_s, qp_s=qp_s,

@@ -60,8 +60,8 @@ class ChunkPlan:
     """The planning result for a chunk: plans ``u (e,H,nu)``, ``solved (e,)``, solver
     ``status``, planning seconds ``qp_s (e,)`` (each instance's share of the batched work
     plus its own solves), summed OSQP seconds ``osqp_s (e,)``, solve counts ``n_solves (e,)``,
-    the plans' OSQP duals ``dual (e,H·nu)`` (NaN where unsolved) and ``cut``: whether the
-    deadline left out a round or the multi-start comparison."""
+    the plans' OSQP duals ``dual (e,H·nu)`` (NaN where unsolved), ``cut``: whether the
+    deadline left out a round or the multi-start comparison, and the chunk's ``lifted`` dynamics."""
 
     u: np.ndarray
     solved: np.ndarray
@@ -71,6 +71,7 @@ class ChunkPlan:
     n_solves: np.ndarray
     dual: np.ndarray
     cut: bool = False
+    lifted: LiftedDynamics | None = None
 
 
 def rollout(A: np.ndarray, B: np.ndarray, o: np.ndarray, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -132,7 +133,7 @@ class SQPPlanner:
                        deadline)
         best = ChunkPlan(u=out.u[:e].copy(), solved=out.solved[:e].copy(), status=list(out.status[:e]),
                          qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e), dual=out.dual[:e].copy(),
-                         cut=out.cut)
+                         cut=out.cut, lifted=lifted)
         np.add.at(best.osqp_s, src, out.osqp_s)
         np.add.at(best.n_solves, src, out.n_solves)
         tc = time.perf_counter()
@@ -163,8 +164,9 @@ class SQPPlanner:
         out = ChunkPlan(u=np.empty((e, H, nu)), solved=np.zeros(e, dtype=bool), status=[OUT_OF_TIME] * e,
                         qp_s=np.zeros(e), osqp_s=np.zeros(e), n_solves=np.zeros(e),
                         dual=np.full((e, H * nu), np.nan) if duals is None else np.array(duals, dtype=np.float64))
-        for j in range(e):
-            out.u[j] = self.qp.safe_plan(no_plan(prev[j], H, nu))
+        if deadline is not None:  # no round may fit: start from the safe plans
+            for j in range(e):
+                out.u[j] = self.qp.safe_plan(no_plan(prev[j], H, nu))
         needed = self.round_s_per_row * e  # linear in the rows: an overestimate, the per-call overhead dominates
         for it in range(self.iterations):
             if self._out_of_time(deadline, needed):
