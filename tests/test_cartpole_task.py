@@ -22,9 +22,9 @@ def test_registered_for_both_cartpoles_with_the_systems_bounds_and_target():
     np.testing.assert_array_equal(task.u_low, [-10.0])
     np.testing.assert_array_equal(task.u_high, [10.0])
     np.testing.assert_array_equal(task.target, system.observe(np.zeros((1, 4)))[0])  # upright, centred, at rest
-    np.testing.assert_array_equal(task.coordinates(task.target[None])[0], [[0, 0, 0, 0]])
+    np.testing.assert_array_equal(task.coordinates(task.target[None])[0], [[0, 0, 0, 0, 0]])
     _, settings_task = controller_settings({"position_weight": 0.2, "cart_speed_weight": 0.01}, "cartpole")
-    np.testing.assert_allclose(settings_task.weights, [0.2, 1.0, 0.01, 0.01])
+    np.testing.assert_allclose(settings_task.weights, [0.2, 1.0, 0.01, 0.01, 100.0])
     with pytest.raises(ValueError, match="speed_weight"):
         controller_settings({"speed_weight": -1.0}, "cartpole")
     with pytest.raises(ValueError, match="unknown MPC setting"):
@@ -39,14 +39,16 @@ def test_coordinates_and_their_jacobian_match_finite_differences():
     obs[10:, 2:4] *= rng.uniform(0.5, 1.5, size=(10, 1))  # decoded observations leave the unit circle
     c, dc = task.coordinates(obs)
     np.testing.assert_allclose(c[:10], np.stack([state[:10, 0], np.arctan2(np.sin(state[:10, 2]), np.cos(state[:10, 2])),
-                                                 state[:10, 1], state[:10, 3]], axis=1), atol=1e-12)
+                                                 state[:10, 1], state[:10, 3],
+                                                 np.maximum(np.abs(state[:10, 0]) - 2.0, 0)], axis=1), atol=1e-12)
+    assert (c[:, 4] > 0).any() and (c[:, 4] == 0).any()  # both sides of the wall are tested below
     h = 1e-6
     for j in range(5):
         step = np.zeros(5)
         step[j] = h
         numeric = task.difference(task.coordinates(obs + step)[0], task.coordinates(obs - step)[0]) / (2 * h)
         np.testing.assert_allclose(dc[:, :, j], numeric, atol=1e-6)
-    assert task.angular.tolist() == [False, True, False, False]
+    assert task.angular.tolist() == [False, True, False, False, False]
 
 
 def test_the_planned_cost_with_default_weights_is_the_tasks_cost():
@@ -72,6 +74,13 @@ def test_the_planned_cost_with_default_weights_is_the_tasks_cost():
     analytic = np.einsum("mp,mpj->mj", 2 * task.weights * task.difference(c, 0.0), dc)
     np.testing.assert_allclose(grad, analytic, atol=1e-5)
     assert task.cart_speed_weight == 0.0  # the cost has no ẋ term
+    # beyond the wall's margin the plan pays track_weight (|x| − margin)² more; with weight 0 nothing
+    out = np.array([[2.5, 0.0, 0.3, 0.0], [-3.0, 1.0, 2.0, 1.0]])
+    f = np.zeros((2, 1))
+    extra = task.stage_cost(CartPole().observe(out), f) - swingup_cost(out, f)
+    np.testing.assert_allclose(extra, 100.0 * np.array([0.5, 1.0]) ** 2, rtol=1e-12)
+    off = CartPoleSwingUp(track_weight=0.0)
+    np.testing.assert_allclose(off.stage_cost(CartPole().observe(out), f), swingup_cost(out, f), rtol=1e-12)
 
 
 def test_near_target_is_upright_slow_and_on_the_track():

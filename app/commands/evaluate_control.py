@@ -28,9 +28,14 @@ def control(
     model: str = typer.Option(..., help="Checkpoint folder of the learned model, or an ensemble folder (ensemble.json)."),
     instances: str = typer.Option("100", metavar="INT", help="Randomised instances (each runs from both start sets)."),
     seed: str = typer.Option("0", metavar="INT", help="Seed of parameters, start states and excitation."),
-    system: str = typer.Option("pendulum", help="Simulated system: pendulum or mujoco-pendulum."),
-    controllers: str = typer.Option("vcnode,ilqr,energy_lqr", help="Controllers, comma-separated."),
-    starts: str = typer.Option("gym,down", help="Start sets, comma-separated: gym, down."),
+    system: str = typer.Option("pendulum", help="Simulated system: pendulum, mujoco-pendulum, cartpole or "
+                                                "mujoco-cartpole (the cart-pole: vcnode.evaluate.control_cartpole)."),
+    controllers: Optional[str] = typer.Option(None, help="Controllers, comma-separated (pendulum default "
+                                              "vcnode,ilqr,energy_lqr; cart-pole also energy_lqr_nominal)."),
+    starts: Optional[str] = typer.Option(None, help="Start sets, comma-separated: gym, down (pendulum, the "
+                                         "default both); swingup, balance (cart-pole)."),
+    horizon: Optional[str] = typer.Option(None, metavar="INT", help="Cart-pole only: the latent MPC's horizon "
+                                          "in steps (default 50; the pendulum's is 24)."),
     excitation: str = typer.Option("pump", help="The first 30 steps' model-free excitation: pump (energy pumping) "
                                                 "or perlin (seeded open-loop Perlin torques)."),
     workers: str = typer.Option("2", metavar="INT", help="Worker processes."),
@@ -69,6 +74,22 @@ def control(
 
     instances, seed = integer("instances", instances, 1), integer("seed", seed, 0)
     workers, chunk = integer("workers", workers, 1), integer("chunk", chunk, 1)
+    if system in ("cartpole", "mujoco-cartpole"):
+        from app.commands.evaluate_cartpole import run_cartpole
+
+        for name, value in (("--rrd", rrd), ("--excitation", None if excitation == "pump" else excitation)):
+            if value is not None:
+                bad_argument("not available for the cart-pole (its excitation is fixed by its task)"
+                             if name == "--excitation" else "not available for the cart-pole yet", name)
+        run_cartpole(model=model, instances=instances, seed=seed, system=system, controllers=controllers,
+                     starts=starts, horizon=None if horizon is None else integer("horizon", horizon, 1),
+                     workers=workers, chunk=chunk, png=png, outcomes=outcomes, as_json=as_json, progress=progress,
+                     mpc=mpc)
+        return
+    if horizon is not None:
+        bad_argument("only for the cart-pole (the pendulum's horizon is 24)", "--horizon")
+    controllers = controllers or "vcnode,ilqr,energy_lqr"
+    starts = starts or "gym,down"
     names = tuple(s.strip() for s in controllers.split(",") if s.strip())
     start_sets = tuple(s.strip() for s in starts.split(",") if s.strip())
     rrd_episodes = integer("rrd-episodes", rrd_episodes, 0)

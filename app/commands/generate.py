@@ -34,6 +34,8 @@ def register(cli: typer.Typer) -> None:
         nominal: bool = typer.Option(False, "--nominal", help="Use the nominal parameters (no randomisation)."),
         params: str = typer.Option("normal", "--params", help="Spread of the randomised g, m, l over 0.4-1.6 x nominal: "
                                    "normal (the paper's truncated normal, 30 % std) or uniform."),
+        feedback: str = typer.Option("none", "--feedback", help="Data feedback of the system added to the "
+                                     "excitation: none, or the cart-pole's track (a PD pull to the track centre)."),
         shard_episodes: Optional[str] = typer.Option(None, "--shard-episodes", metavar="INT", help="Write a sharded "
                                                      "dataset: --out is a new folder of shards of INT episodes "
                                                      "and a manifest (for data larger than memory)."),
@@ -49,7 +51,7 @@ def register(cli: typer.Typer) -> None:
 
         options = {"episodes": "--episodes", "steps": "--steps", "seed": "--seed", "unknown action": "--actions",
                    "action": "--actions", "parameter distribution": "--params", "nominal": "--nominal",
-                   "start": "--start", "output": "--out", "cannot write": "--out", "system": "SYSTEM"}
+                   "start": "--start", "feedback": "--feedback", "output": "--out", "cannot write": "--out", "system": "SYSTEM"}
 
         def integer(name: str, value: Optional[str], default: int) -> int:
             # counts are parsed here, not by click, so a typo gets the same one-line error
@@ -78,6 +80,7 @@ def register(cli: typer.Typer) -> None:
                 episodes=integer("episodes", episodes, defaults[0]),
                 steps=integer("steps", steps, defaults[1]),
                 seed=integer("seed", seed, 0), actions=actions, start=start, randomize=not nominal, params=params,
+                feedback=feedback,
             )
             config.validate()
         except DatasetError as exc:
@@ -100,6 +103,10 @@ def register(cli: typer.Typer) -> None:
             sample_params(spec, 0, np.random.default_rng(0), params)
         except ValueError as exc:
             bad_argument(str(exc), "--params")
+        try:
+            spec.excitation_feedback(feedback, np.random.default_rng(0), 1)
+        except ValueError as exc:
+            bad_argument(str(exc), "--feedback")
         show = progress and config.episodes * config.steps >= 200_000
         if per_shard is not None:
             try:

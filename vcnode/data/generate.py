@@ -71,6 +71,9 @@ class GenerateConfig:
     #: how randomised parameters are spread over 0.4-1.6 x nominal: ``normal`` (the paper's
     #: truncated normal) or ``uniform`` (see :mod:`vcnode.data.randomize`)
     params: str = "normal"
+    #: data feedback of the system added to the excitation (``none``, or one of the system's
+    #: ``feedbacks``, e.g. the cart-pole's ``track``); the applied action is what is stored
+    feedback: str = "none"
 
     def validate(self) -> None:
         """Raise :class:`DatasetError` for a config that cannot be generated."""
@@ -139,6 +142,7 @@ def _checked_system(config: GenerateConfig) -> System:
     try:
         _initial_state(system, np.random.default_rng(0), 1, config.start)
         sample_params(system, 0, np.random.default_rng(0), config.params)
+        system.excitation_feedback(config.feedback, np.random.default_rng(0), 1)
     except ValueError as exc:
         raise DatasetError(str(exc)) from None
     return system
@@ -153,9 +157,12 @@ def _simulate_chunk(system: System, config: GenerateConfig, n: int, child: np.ra
     s = _initial_state(system, rng, n, config.start)
     a = make_actions(config.actions, rng, n, T, system.action_low, system.action_high)
     a_t = np.ascontiguousarray(a.transpose(1, 0, 2))  # (T, n, du): one contiguous slice a step
+    feedback = system.excitation_feedback(config.feedback, rng, n)
     traj = np.empty((T, n, ds))
     traj[0] = s
     for t in range(T - 1):
+        if feedback is not None:
+            a_t[t] = feedback(s, a_t[t])
         s = system.step(s, a_t[t], p)
         traj[t + 1] = s
         if (t + 1) % 50 == 0:
@@ -163,6 +170,9 @@ def _simulate_chunk(system: System, config: GenerateConfig, n: int, child: np.ra
     state = np.ascontiguousarray(traj.transpose(1, 0, 2))
     # observations are a pure function of the state: one vectorised call per chunk
     x = system.observe(state.reshape(n * T, ds)).reshape(n, T, dx)
+    if feedback is not None:
+        a_t[T - 1] = feedback(s, a_t[T - 1])  # the last action is applied to nothing; kept consistent
+        a = np.ascontiguousarray(a_t.transpose(1, 0, 2))
     bar.update(n * T - 50 * n * ((T - 1) // 50))
     return x, a, state, p
 

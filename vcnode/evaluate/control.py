@@ -64,7 +64,6 @@ JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -76,6 +75,7 @@ from vcnode.data.generate import check_writable
 from vcnode.data.randomize import sample_params
 from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
 from vcnode.evaluate.failure_modes import episode_modes, mode_fractions
+from vcnode.evaluate.pool import cached_predictor, run_tasks
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import check_excitation, excitation_actions, make_excitation
@@ -124,26 +124,6 @@ class ControlEvalConfig:
     controller_options: dict = field(default_factory=dict)
 
 
-# ----------------------------------------------------------------------------- workers
-_MODEL_CACHE: dict[str, Any] = {}
-
-
-def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-
-
-def _predictor(path: str):
-    """The learned model of ``path``: a checkpoint, or an ensemble folder
-    (:mod:`vcnode.models.ensemble`); cached per worker."""
-    if path not in _MODEL_CACHE:
-        from vcnode.models.ensemble import load_predictor
-
-        _MODEL_CACHE[path] = load_predictor(path)
-    return _MODEL_CACHE[path]
-
-
 def _mpc_settings(cfg: ControlEvalConfig) -> dict:
     """The learned controller's ``--mpc`` settings with the evaluation's horizon and history."""
     return dict(settings=cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps)
@@ -152,7 +132,7 @@ def _mpc_settings(cfg: ControlEvalConfig) -> dict:
 def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
     """Build controller ``name`` for instances with ``params (E, 3)``."""
     if name == "vcnode":
-        return latent_mpc(_predictor(cfg.model), cfg.system, **_mpc_settings(cfg))
+        return latent_mpc(cached_predictor(cfg.model), cfg.system, **_mpc_settings(cfg))
     if name == "ilqr":
         return ILQRController(params, ILQRConfig(horizon=cfg.horizon))
     if name == "energy_lqr":
@@ -247,8 +227,6 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
     ranks run every ``world_size``-th task (each with its own ``workers`` pool) and merge the
     outputs; rank 0 alone probes the latency, writes ``png``/``rrd``/``outcomes`` and returns the
     result (the one-process result but for the timings); the other ranks return None."""
-    from tqdm import tqdm
-
     main_rank = dist is None or dist.is_main
 
     if cfg.instances < 1:
@@ -286,21 +264,7 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
     tasks.sort(key=lambda t: t["controller"] != "vcnode")
     if dist is not None and dist.distributed:
         tasks = tasks[dist.rank::dist.world_size]  # this rank's share; merged below
-    outputs: list[dict] = []
-    bar = tqdm(total=sum(len(t["index"]) for t in tasks), unit="episode", disable=not (cfg.progress and main_rank),
-               desc="evaluate control")
-    if cfg.workers > 1 and len(tasks) > 1:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(cfg.workers, initializer=_worker_init) as pool:
-            for out in pool.imap_unordered(run_task, tasks):
-                outputs.append(out)
-                bar.update(len(out["index"]))
-    else:
-        for task in tasks:
-            out = run_task(task)
-            outputs.append(out)
-            bar.update(len(out["index"]))
-    bar.close()
+    outputs = run_tasks(run_task, tasks, cfg.workers, cfg.progress and main_rank, "evaluate control")
     if dist is not None and dist.distributed:
         from vcnode.train.distributed import all_gather_objects
 

@@ -90,6 +90,7 @@ def run_batch(
     excitation: Excitation | np.ndarray | None = None,
     history: int = EXCITATION_STEPS,
     on_step: Callable[[int], None] | None = None,
+    cost: Callable[[np.ndarray, np.ndarray], np.ndarray] = pendulum_cost,
 ) -> EpisodeBatch:
     """Run E instances of ``system`` in closed loop.
 
@@ -97,7 +98,9 @@ def run_batch(
     :class:`~vcnode.mpc.excitation.Excitation` (called with the step and the observations) or
     open-loop torques ``(E,n_exc,du)`` (``None``: no excitation, allowed only for controllers
     with ``needs_history = False``).
-    ``on_step(t)`` is called after every step (progress bars)."""
+    ``on_step(t)`` is called after every step (progress bars). ``cost(state (E, ds), u (E, du))
+    -> (E,)`` scores each step on the state before it (Pendulum-v1's by default; the cart-pole's
+    :func:`~vcnode.mpc.cartpole.task.swingup_cost` for the cart-pole)."""
     params = np.asarray(params, dtype=np.float64)
     state = np.asarray(state0, dtype=np.float64).copy()
     E = len(state)
@@ -109,7 +112,7 @@ def run_batch(
     states = np.empty((E, steps + 1, system.state_dim))
     obs = np.empty((E, steps + 1, system.obs_dim))
     u = np.empty((E, steps, du))
-    cost = np.empty((E, steps))
+    costs = np.empty((E, steps))
     identify_s = np.full(steps, np.nan)
     qp_s = np.full((E, steps), np.nan)
     solve_s = np.full((E, steps), np.nan)
@@ -125,12 +128,12 @@ def run_batch(
             _record(info, t, identify_s, qp_s, safe, solve_s)
         a = np.clip(np.nan_to_num(np.asarray(a, dtype=np.float64).reshape(E, du)), system.action_low, system.action_high)
         u[:, t] = a
-        cost[:, t] = pendulum_cost(state, a)
+        costs[:, t] = cost(state, a)
         state = system.step(state, a, params)
         states[:, t + 1], obs[:, t + 1] = state, system.observe(state)
         if on_step is not None:
             on_step(t)
-    return EpisodeBatch(states, obs, u, cost, identify_s, qp_s, safe, n_exc, solve_s)
+    return EpisodeBatch(states, obs, u, costs, identify_s, qp_s, safe, n_exc, solve_s)
 
 
 def reset_env(env: Any, params: np.ndarray, state0: np.ndarray, seed: int = 0) -> np.ndarray:

@@ -50,6 +50,17 @@ class System(ABC):
     def observe(self, state: np.ndarray) -> np.ndarray:
         """Map states (E, state_dim) to observations (E, obs_dim)."""
 
+    #: names of the system's data-generation feedbacks (:meth:`excitation_feedback`), besides "none"
+    feedbacks: tuple[str, ...] = ()
+
+    def excitation_feedback(self, name: str, rng: np.random.Generator, n: int):
+        """A feedback for generating data, ``f(state (n, ds), excitation (n, du)) -> applied action
+        (n, du)``, its per-episode gains drawn from ``rng``; ``"none"`` applies the excitation as it
+        is (returns None). ``ValueError`` naming the choices for an unknown name."""
+        if name == "none":
+            return None
+        raise ValueError(f"unknown feedback {name!r} for {self.name}; choose from {', '.join(('none',) + self.feedbacks)}")
+
     def nominal_params(self, n: int = 1) -> np.ndarray:
         """The nominal parameters repeated ``n`` times, shape (n, P)."""
         return np.tile(np.asarray(self.nominal, dtype=np.float64), (n, 1))

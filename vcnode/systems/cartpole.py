@@ -32,7 +32,15 @@ in m (0.5).
 
 Start states (``mode`` of :meth:`CartPole.initial_state`): ``"swingup"`` (also
 ``"default"``) the pole hanging down, θ = π + U(-0.05, 0.05), and x, ẋ, θ̇ ~ U(-0.05, 0.05);
-``"gym"`` all four ~ U(-0.05, 0.05) as ``CartPole-v1.reset`` (upright).
+``"gym"`` all four ~ U(-0.05, 0.05) as ``CartPole-v1.reset`` (upright); ``"random"`` (for
+data) θ ~ U(-π, π), θ̇ ~ U(-2, 2) rad/s, x ~ U(-1, 1) m, ẋ ~ U(-1, 1) m/s.
+
+Data feedback ``"track"`` (:meth:`CartPole.excitation_feedback`): the applied force is the
+excitation minus a PD pull to the track centre, ``F = clip(a − k_p x − k_d ẋ)``, with gains
+drawn per episode, k_p, k_d ~ U(1, 5) (N/m, N·s/m). Without it a ±10 N excitation drives two
+thirds of the episodes off the ±2.4 m track (to |x| ≈ 15 m at the 99th percentile over 300
+steps), where no controller ever goes; with it |x| stays within about 2 m. The gains use no
+instance parameter.
 """
 
 from __future__ import annotations
@@ -44,6 +52,8 @@ from vcnode.systems.base import System
 TAU = 0.02
 MAX_FORCE = 10.0
 START_NOISE = 0.05
+#: per-episode range of the track feedback's gains k_p (N/m) and k_d (N·s/m)
+TRACK_GAINS = (1.0, 5.0)
 
 
 def check_cartpole_params(params: np.ndarray) -> np.ndarray:
@@ -79,7 +89,24 @@ class CartPole(System):
             return state
         if mode == "gym":
             return state
-        raise ValueError(f"unknown start mode {mode!r}; expected 'swingup' or 'gym'")
+        if mode == "random":
+            low, high = np.array([-1.0, -1.0, -np.pi, -2.0]), np.array([1.0, 1.0, np.pi, 2.0])
+            return rng.uniform(low, high, size=(n, 4))
+        raise ValueError(f"unknown start mode {mode!r}; expected 'swingup', 'gym' or 'random'")
+
+    feedbacks = ("track",)
+
+    def excitation_feedback(self, name: str, rng: np.random.Generator, n: int):
+        """``"track"``: ``F = clip(a − k_p x − k_d ẋ, ±10)`` with k_p, k_d ~ U(1, 5) per episode
+        (see the module docstring); else as :meth:`System.excitation_feedback`."""
+        if name != "track":
+            return super().excitation_feedback(name, rng, n)
+        kp, kd = rng.uniform(*TRACK_GAINS, size=(2, n, 1))
+
+        def track(state: np.ndarray, excitation: np.ndarray) -> np.ndarray:
+            return np.clip(excitation - kp * state[:, :1] - kd * state[:, 1:2], -MAX_FORCE, MAX_FORCE)
+
+        return track
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
         """Advance E instances by 0.02 s: state (E, 4), action (E, 1) in N, params (E, 4)."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 #: systems with tuned defaults (any registered system also works with the generic ones)
-KNOWN_SYSTEMS = ("spiral", "pendulum", "mujoco-pendulum", "cartpole")
+KNOWN_SYSTEMS = ("spiral", "pendulum", "mujoco-pendulum", "cartpole", "mujoco-cartpole")
 
 
 @dataclass
@@ -162,10 +162,12 @@ _SYSTEM_DEFAULTS: dict[str, dict[str, Any]] = {
                      model_overrides=dict(latent_dim=16, embed_dim=16, beta=KL_BETA)),
     "mujoco-pendulum": dict(epochs=60, steps_per_epoch=400, batch_size=128, noise_std=0.01,
                             model_overrides=dict(latent_dim=16, embed_dim=16, beta=KL_BETA)),
-    # five observations, faster time scale (dt = 0.02 s): a larger latent
-    "cartpole": dict(epochs=80, steps_per_epoch=400, batch_size=256, noise_std=0.01,
+    # five observations, faster time scale (dt = 0.02 s): a larger latent; batch 128 as the
+    # pendulum's, since on a CPU a time budget buys twice the updates
+    "cartpole": dict(epochs=80, steps_per_epoch=400, batch_size=128, noise_std=0.01,
                      model_overrides=dict(latent_dim=24, embed_dim=24, beta=KL_BETA)),
 }
+_SYSTEM_DEFAULTS["mujoco-cartpole"] = _SYSTEM_DEFAULTS["cartpole"]
 
 
 def default_config(system: str, model: str = "vcnodeti", **overrides: Any) -> TrainConfig:

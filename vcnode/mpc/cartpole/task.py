@@ -9,10 +9,14 @@ each step and the clipped force:
 
     wrap(θ)² + 0.1 x² + 0.01 θ̇² + 0.001 F²
 
-The planned stage cost is the same quadratic on the coordinates ``c = (x, θ, ẋ, θ̇)`` (θ
-angular, wrapped): weights ``(position_weight, 1, cart_speed_weight, speed_weight)`` and
-``force_weight`` on F²; by default exactly the task's cost (``cart_speed_weight`` 0: the cost
-has no ẋ term; a small one is there for a planner that needs it).
+The planned stage cost is the same quadratic on the coordinates ``c = (x, θ, ẋ, θ̇, w)`` (θ
+angular, wrapped): weights ``(position_weight, 1, cart_speed_weight, speed_weight,
+track_weight)`` and ``force_weight`` on F²; with ``track_weight`` 0 exactly the task's cost
+(``cart_speed_weight`` 0: the cost has no ẋ term; a small one is there for a planner that needs
+it). ``w = max(0, |x| − track_margin)`` is the *track wall* (named, switchable: weight 0 turns it
+off), the soft wall the iLQR reference also plans with: the task's cost alone does not forbid a
+plan that swings the pole up by running the cart off the ±2.4 m track, and the learned model,
+trained within about ±3 m, predicts nothing reliable out there.
 
 Regions, one definition each: *near the target* is the pole within ``upright_cos`` of upright
 (cos θ ≥ cos 0.2: |θ| ≤ 0.2 rad, the swing-up rule's), ``|θ̇| ≤ held_speed`` (1 rad/s) and the
@@ -60,6 +64,10 @@ class CartPoleSwingUp(Task):
     speed_weight: float = 0.01
     #: weight of F² (the task's own: 0.001)
     force_weight: float = 0.001
+    #: the track wall: weight of max(0, |x| − track_margin)² (0: off) ...
+    track_weight: float = 100.0
+    #: ... and where it starts (m)
+    track_margin: float = 2.0
     #: near the target: cos θ at least this (cos 0.2) ...
     upright_cos: float = math.cos(HELD_ANGLE)
     #: ... and |θ̇| at most this (rad/s), and the cart inside the track
@@ -70,14 +78,14 @@ class CartPoleSwingUp(Task):
     u_low = np.asarray(CartPole.action_low, dtype=np.float64)
     u_high = np.asarray(CartPole.action_high, dtype=np.float64)
     target = np.array([0.0, 0.0, 1.0, 0.0, 0.0])
-    #: the coordinates (x, θ, ẋ, θ̇): only θ is an angle
-    angular = np.array([False, True, False, False])
+    #: the coordinates (x, θ, ẋ, θ̇, wall): only θ is an angle
+    angular = np.array([False, True, False, False, False])
 
     def __post_init__(self) -> None:
         for name in ("position_weight", "speed_weight", "force_weight"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be finite and positive, got {getattr(self, name)}")
-        for name in ("cart_speed_weight", "held_speed"):
+        for name in ("cart_speed_weight", "held_speed", "track_weight", "track_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and at least 0, got {getattr(self, name)}")
         if not -1 <= self.upright_cos <= 1:
@@ -85,8 +93,8 @@ class CartPoleSwingUp(Task):
 
     @property
     def weights(self) -> np.ndarray:
-        """(4,) stage weights of (x, θ, ẋ, θ̇)."""
-        return np.array([self.position_weight, 1.0, self.cart_speed_weight, self.speed_weight])
+        """(5,) stage weights of (x, θ, ẋ, θ̇, wall)."""
+        return np.array([self.position_weight, 1.0, self.cart_speed_weight, self.speed_weight, self.track_weight])
 
     @property
     def control_weight(self) -> np.ndarray:
@@ -94,17 +102,20 @@ class CartPoleSwingUp(Task):
         return np.array([[self.force_weight]])
 
     def coordinates(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(x, θ, ẋ, θ̇)`` of observations ``x (M, 5)`` and their Jacobian ``(M, 4, 5)``
-        (θ = atan2(sin, cos); also off the unit circle, as decoded observations are)."""
+        """``(x, θ, ẋ, θ̇, wall)`` of observations ``x (M, 5)`` and their Jacobian ``(M, 5, 5)``
+        (θ = atan2(sin, cos); also off the unit circle, as decoded observations are; wall =
+        max(0, |x| − track_margin))."""
         x = np.asarray(x, dtype=np.float64)
         c, s = x[:, 2], x[:, 3]
         rho = np.maximum(c**2 + s**2, 1e-6)
-        dc = np.zeros((len(x), 4, 5))
+        beyond = np.abs(x[:, 0]) - self.track_margin
+        dc = np.zeros((len(x), 5, 5))
         dc[:, 0, 0] = 1.0
         dc[:, 1, 2], dc[:, 1, 3] = -s / rho, c / rho
         dc[:, 2, 1] = 1.0
         dc[:, 3, 4] = 1.0
-        return np.stack([x[:, 0], np.arctan2(s, c), x[:, 1], x[:, 4]], axis=1), dc
+        dc[:, 4, 0] = np.where(beyond > 0, np.sign(x[:, 0]), 0.0)
+        return np.stack([x[:, 0], np.arctan2(s, c), x[:, 1], x[:, 4], np.maximum(beyond, 0.0)], axis=1), dc
 
     def stage_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The planned stage cost ``(M,)`` of observations ``x (M, 5)`` and forces ``u (M, 1)``:

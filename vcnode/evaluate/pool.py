@@ -1,0 +1,54 @@
+"""Running an evaluation's tasks: a pool of spawned worker processes, one torch thread each.
+
+Shared by the control evaluations (:mod:`vcnode.evaluate.control`,
+:mod:`vcnode.evaluate.control_cartpole`): each task is a dict with an ``index`` array (its
+instances), run by a module-level function; the learned model is loaded once per worker.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from typing import Any, Callable
+
+_MODEL_CACHE: dict[str, Any] = {}
+
+
+def worker_init() -> None:
+    """One torch thread per worker: the workers already use every core."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def cached_predictor(path: str):
+    """The learned model of ``path``: a checkpoint, or an ensemble folder
+    (:mod:`vcnode.models.ensemble`); loaded once per process."""
+    if path not in _MODEL_CACHE:
+        from vcnode.models.ensemble import load_predictor
+
+        _MODEL_CACHE[path] = load_predictor(path)
+    return _MODEL_CACHE[path]
+
+
+def run_tasks(fn: Callable[[dict], dict], tasks: list[dict], workers: int, progress: bool = True,
+              desc: str = "evaluate") -> list[dict]:
+    """``fn`` on every task, in ``workers`` spawned processes when more than one (outputs in
+    completion order) or here; a tqdm bar counts the tasks' instances (``len(task["index"])``)."""
+    from tqdm import tqdm
+
+    outputs: list[dict] = []
+    bar = tqdm(total=sum(len(t["index"]) for t in tasks), unit="episode", disable=not progress, desc=desc)
+    if workers > 1 and len(tasks) > 1:
+        with mp.get_context("spawn").Pool(workers, initializer=worker_init) as pool:
+            for out in pool.imap_unordered(fn, tasks):
+                outputs.append(out)
+                bar.update(len(out["index"]))
+    else:
+        for task in tasks:
+            outputs.append(fn(task))
+            bar.update(len(task["index"]))
+    bar.close()
+    return outputs
+
+
+__all__ = ["cached_predictor", "run_tasks", "worker_init"]
