@@ -4,7 +4,7 @@ Setup. ``episodes`` fresh random instances of the checkpoint's system, generated
 training data (each generated training file's config from ``card.json``: actions, start
 mode, episode length; episodes split in proportion; a new seed per file derived from
 ``seed``; on-policy files from ``vcnode-app collect`` are left out, as they need a
-controller), one window of 61 steps per instance at a seeded random offset. Every model sees
+controller; the data feedback too), one window of 61 steps per instance at a seeded random offset. Every model sees
 the same windows: context ``x[0:30], u[0:30]``, current state ``x[30]``, future controls
 ``u[30:60]``; it predicts ``x[31:61]`` with the posterior mean (``samples=0``) and the
 ``exact`` solver (zero-order hold; models with a non-linear field use their own solver).
@@ -169,7 +169,7 @@ def heldout_windows(loaded: Loaded, episodes: int, seed: int) -> tuple[np.ndarra
         steps = max(WINDOW, int(c.get("steps", WINDOW)))
         gen = GenerateConfig(system=system, episodes=int(n), steps=steps, seed=child,
                              actions=str(c.get("actions", "mixed")), start=str(c.get("start", "default")),
-                             randomize=bool(c.get("randomize", True)))
+                             randomize=bool(c.get("randomize", True)), feedback=str(c.get("feedback", "none")))
         try:
             ds = generate_dataset(gen)
         except DatasetError as exc:

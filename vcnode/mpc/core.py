@@ -13,7 +13,8 @@ At every control step, for each of ``E`` instances of a task (:class:`vcnode.mpc
    fit of the model's one-step latent residuals over those transitions, is added as ``B d̂`` to
    ``o`` (offset-free MPC); there the residual's zero is also the autoencoder's round-trip error
    at the observed state (:func:`vcnode.mpc.cost.round_trip_target`).
-3. **Lift** ``z_0 = encode(x)`` and **plan** by SQP (:class:`vcnode.mpc.sqp.SQPPlanner`):
+3. **Hold** the system over the task's ``stage_steps`` control steps per planning stage
+   (:mod:`vcnode.mpc.stages`; 1 by default), then **lift** ``z_0 = encode(x)`` and **plan** by SQP (:class:`vcnode.mpc.sqp.SQPPlanner`):
    ``sqp_iterations`` rounds of Gauss–Newton lifting of the task's stage cost along the plan,
    the Riccati terminal over ``2^terminal_doublings`` steps, and the condensed QP on one OSQP
    workspace (set up once, warm-started from each instance's own plan and duals), from the
@@ -43,6 +44,7 @@ from threadpoolctl import ThreadpoolController
 from vcnode.mpc.cost import decoded_target, round_trip_target
 from vcnode.mpc.qp import LatentQP, QPSettings
 from vcnode.mpc.sqp import SQPPlanner, check_starts, no_plan
+from vcnode.mpc.stages import held_system
 from vcnode.mpc.task import Task
 
 
@@ -155,6 +157,8 @@ class LatentMPC:
         self.planner = SQPPlanner(model, task, self.qp, cfg.sqp_iterations, cfg.sqp_starts, cfg.ridge,
                                   cfg.terminal_doublings)
         self.shaping = task.shaping(model)
+        #: control steps per planning stage; with more than one a plan is kept, not shifted, between steps
+        self.stage = int(getattr(task, "stage_steps", 1))
         #: (p,) the residual's zero away from the target (:func:`vcnode.mpc.cost.decoded_target`)
         self.zero = decoded_target(model, task)
         self.plans: np.ndarray | None = None  # (E, H, nu), NaN rows = no previous plan
@@ -235,6 +239,7 @@ class LatentMPC:
             o = o.copy()
             o[near] += self._offset_correction(xh[near, -k:], uh[near, -k:], obs[near], A[near], B[near], o[near])
         B, o = self.shaping.adjust(obs, A, B, o, near)
+        A, B, o = held_system(A, B, o, self.stage)
         identify_s = time.perf_counter() - t0
 
         if error is not None:
@@ -256,9 +261,10 @@ class LatentMPC:
                 Ac, Bc = np.where(finite[:, None, None], A[sl], 0.0), np.where(finite[:, None, None], B[sl], 0.0)
                 oc, zc = np.where(finite[:, None], o[sl], 0.0), np.where(finite[:, None], z0[sl], 0.0)
                 prev = [self._previous(i) for i in range(sl.start, sl.stop)]
-                shifted = np.stack([self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
+                keep = self.stage > 1  # a stage outlasts a step: the plan still starts where it did
+                shifted = np.stack([p_ if keep and p_ is not None else self.qp.safe_plan(no_plan(p_, H, nu)) for p_ in prev])
                 qp_s[sl] += (time.perf_counter() - tc) / (sl.stop - sl.start)
-                shifted_duals = np.concatenate([self.duals[sl, nu:], self.duals[sl, -nu:]], axis=1)
+                shifted_duals = self.duals[sl] if keep else np.concatenate([self.duals[sl, nu:], self.duals[sl, -nu:]], axis=1)
                 best = self.planner.plan(Ac, Bc, oc, zc, zero[sl], shifted, prev, finite, explore=explore[sl],
                                          terminal=None if terminal is None else terminal.take(sl),
                                          duals=shifted_duals, deadline=deadline)

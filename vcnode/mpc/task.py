@@ -96,6 +96,8 @@ class Task:
     angular: np.ndarray
     #: (nu, nu) control weight R
     control_weight: np.ndarray
+    #: control steps per planning stage, the control held over each (:mod:`vcnode.mpc.stages`)
+    stage_steps: int = 1
 
     def coordinates(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``c (M, p)`` and ``∂c/∂x (M, p, dx)`` of observations ``x (M, dx)``."""

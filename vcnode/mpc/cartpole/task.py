@@ -64,6 +64,9 @@ class CartPoleSwingUp(Task):
     speed_weight: float = 0.01
     #: weight of F² (the task's own: 0.001)
     force_weight: float = 0.001
+    #: control steps per planning stage (the force held over each): 2, so that the latent MPC's
+    #: stages are 0.04 s and its horizon looks twice as far for the same QP (1: every step)
+    stage_steps: int = 2
     #: the track wall: weight of max(0, |x| − track_margin)² (0: off) ...
     track_weight: float = 100.0
     #: ... and where it starts (m)
@@ -82,6 +85,8 @@ class CartPoleSwingUp(Task):
     angular = np.array([False, True, False, False, False])
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.stage_steps, int) and self.stage_steps >= 1):
+            raise ValueError(f"stage_steps must be an integer of at least 1, got {self.stage_steps}")
         for name in ("position_weight", "speed_weight", "force_weight"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be finite and positive, got {getattr(self, name)}")
