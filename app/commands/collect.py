@@ -25,14 +25,18 @@ def register(cli: typer.Typer) -> None:
         model: str = typer.Option("", "--model", help="Checkpoint directory of the controlling model (--policy mpc)."),
         policy: str = typer.Option(
             "mpc", help="Who controls: mpc (the learned latent MPC of --model) or ilqr (the true-dynamics "
-                        "reference, expert data; no model)."),
+                        "reference, expert data; no model); for the cart-pole energy_lqr (its true-dynamics "
+                        "energy + LQR reference, vcnode.mpc.cartpole.collect)."),
         out: str = typer.Option(..., "--out", "-o", help="Output .npz file."),
-        system: str = typer.Option("mujoco-pendulum", help="Simulated system (dataset label): mujoco-pendulum or pendulum."),
+        system: str = typer.Option("mujoco-pendulum", help="Simulated system (dataset label): mujoco-pendulum, pendulum, "
+                                                                      "mujoco-cartpole or cartpole."),
         episodes: int = typer.Option(2000, help="Episodes, one randomised instance each."),
         steps: int = typer.Option(300, help="Observations per episode (as the generated files)."),
         seed: int = typer.Option(0, help="Root seed of every random draw."),
-        start: str = typer.Option("mixed", help="Start states: gym, down or mixed (half each)."),
-        noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m)."),
+        start: str = typer.Option("mixed", help="Start states: gym, down or mixed (half each); the cart-pole's "
+                                                "swingup, gym or mixed."),
+        noise: str = typer.Option("0,1", help="Range LOW,HIGH of the per-episode exploration-noise gain (N·m; N "
+                                              "for the cart-pole)."),
         min_gravity_torque: float = typer.Option(
             0.0, help="Only instances with m·g·l/2 at least this (N·m), drawn from the training distribution; 0: all."),
         params: str = typer.Option("normal", "--params", help="Spread of g, m, l over 0.4-1.6 x nominal: normal "
@@ -66,6 +70,22 @@ def register(cli: typer.Typer) -> None:
             path = check_writable(out)
         except DatasetError as exc:
             bad_argument(str(exc), "--out")
+        if system in ("cartpole", "mujoco-cartpole"):
+            from vcnode.mpc.cartpole.collect import CartPoleCollectConfig, collect_cartpole
+
+            if policy != "energy_lqr" or model or settings or min_gravity_torque or params != "normal":
+                bad_argument("the cart-pole collects expert data only: --policy energy_lqr, without --model, --mpc, "
+                             "--min-gravity-torque or --params", "--policy")
+            cp = CartPoleCollectConfig(system=system, episodes=episodes, steps=steps, seed=seed, start=start,
+                                       noise_low=low, noise_high=high)
+            try:
+                cp.validate()
+                ds = collect_cartpole(cp, out=out)
+                save_dataset(ds, path)
+            except DatasetError as exc:
+                bad_argument(str(exc), option_in(str(exc), options))
+            typer.echo(f"wrote {path}: {ds.n_episodes} episodes x {ds.n_steps} steps of {ds.system}")
+            return
         cfg = CollectConfig(model=model, policy=policy, system=system, episodes=episodes, steps=steps, seed=seed,
                             start=start, noise_low=low, noise_high=high, min_gravity_torque=min_gravity_torque,
                             params=params, mpc=settings, workers=workers)

@@ -152,7 +152,7 @@ def heldout_windows(loaded: Loaded, episodes: int, seed: int) -> tuple[np.ndarra
     files = (loaded.card.get("data") or {}).get("files") or []
     # on-policy files (``vcnode-app collect``) need a controller to regenerate; the benchmark keeps
     # to the generated (excitation) files, so models trained with and without them share windows
-    files = [f for f in files if isinstance(f, dict) and (f.get("config") or {}).get("kind") != "mpc-collect"]
+    files = [f for f in files if isinstance(f, dict) and (f.get("config") or {}).get("kind") not in ("mpc-collect", "expert-collect")]
     configs = [f.get("config") or {} for f in files]
     if not configs:
         configs = [dict(system=system, actions="mixed", start="default", steps=200)]
