@@ -159,6 +159,7 @@ def create_app(
         from vcnode.models.checkpoint import load_checkpoint
         from vcnode.models.predictor import Predictor
         from app.scenario import run_identify
+        from app.threads import pin_threads
 
         import torch
 
@@ -168,6 +169,7 @@ def create_app(
         sims = SimPool(lambda: make_sim(settings.system))
         with sims.borrow() as sim:
             run_identify(pred, sim, 10.0, 1.0, 1.0, seed=0, samples=4)  # warm-up (first-call overheads)
+        pin_threads(settings.torch_threads)  # torch and every BLAS now loaded (app.threads)
         if settings.recordings is not None:
             settings.recordings.mkdir(parents=True, exist_ok=True)
             for line in repair_unfinished(settings.recordings):

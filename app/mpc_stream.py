@@ -7,9 +7,9 @@ solved with the true dynamics, marked stale when the controls move on, replayed 
   the 3-D rod and "step k / 200"), never faster than the pendulum's own pace and at most one
   frame per :data:`STREAM_FRAME_S`.
 - **Side by side.** The session solves the same swing-up with the true dynamics (the iLQR
-  reference, :func:`app.scenario.run_reference`) meanwhile; once it is done each step carries
-  it, and the plots, the translucent black rod and both returns show the two up to the same
-  step: the gap is the cost of identifying.
+  reference, :func:`app.scenario.run_reference`) in lockstep with it: each step carries the
+  reference up to the same step, and the plots, the translucent black rod and both returns
+  show the two side by side: the gap is the cost of identifying.
 - **Stale.** A finished swing-up is greyed and labelled with the parameters it ran with the
   moment a control (g, m, l, seed, excitation) no longer matches them.
 

@@ -22,10 +22,15 @@ racing:
    control step) as soon as anything newer is requested.
 
 A swing-up job also solves the same task with the true dynamics (the iLQR reference,
-:func:`app.scenario.run_reference`) on a helper thread of its own simulator while the learned
-MPC runs; each streamed step carries the reference once it is done, and the finished result
-carries it too. The reference depends on (g, m, l, seed, excitation) only, so it is kept for
-the last few of them.
+:func:`app.scenario.run_reference`) on a helper thread with its own simulator, in lockstep
+with the learned MPC (:class:`app.lockstep.Lockstep`): after MPC step k is streamed (while the
+view draws it and waits to keep real time) the reference takes its step k + 1, and the MPC
+computes its next step only once that is done, so the two never compete for the GIL; each
+streamed step carries the reference up to the same step, the finished result carries it
+whole. The reference depends on (g, m, l, seed, excitation) only, so it is kept for the last
+few of them (a kept one is carried whole from the first step). The tab's controller is built
+and warmed up once, after its first identification (:meth:`Session.controller`), so a swing-up
+starts streaming at once.
 
 Results are published by the computing thread through the ``show`` callback given with the
 request (the explorer's view update), still inside the single flight, so the GUI of a tab
@@ -47,6 +52,7 @@ from typing import Any, Literal
 import numpy as np
 
 from app.limits import check_controls
+from app.lockstep import Lockstep
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.excitation import check_excitation
 from app.scenario import (
@@ -60,6 +66,7 @@ from app.scenario import (
     run_identify,
     run_mpc,
     run_reference,
+    swing_up_controller,
 )
 
 JobKind = Literal["identify", "mpc"]
@@ -111,26 +118,6 @@ REFERENCE_CACHE = 8
 REFERENCE_WAIT_S = 120.0
 
 
-class _Background:
-    """One call on a daemon thread of its own: ``result`` once it returned, ``error`` if it raised."""
-
-    def __init__(self, fn: Callable[[], Any], name: str) -> None:
-        self.result: Any = None
-        self.error: Exception | None = None
-        self._thread = threading.Thread(target=self._run, args=(fn,), daemon=True, name=name)
-        self._thread.start()
-
-    def _run(self, fn: Callable[[], Any]) -> None:
-        try:
-            self.result = fn()
-        except Exception as exc:  # reported by the caller
-            self.error = exc
-
-    def wait(self, timeout: float) -> Any:
-        self._thread.join(timeout)
-        return self.result
-
-
 class Session:
     """State of one browser tab (see the module docstring for the threading rules).
 
@@ -150,6 +137,7 @@ class Session:
         self._references: dict[tuple, ReferenceResult] = {}
         self._reference_lock = threading.Lock()
         self._recorder = recorder
+        self._controller: Any = None  # the swing-up controller, built once (see controller())
         self._lock = threading.Lock()
         self._params = ExplorerParams()
         self._wanted: _Job | None = None
@@ -234,6 +222,8 @@ class Session:
                 with self._lock:
                     self.latencies.append((job.kind, time.perf_counter() - job.requested_at))
                     self.last_error = None
+                if job.kind == "identify":
+                    self._prepare_controller()  # once the tab shows its identification: before "Run MPC"
             except Cancelled as exc:
                 try:
                     job.show(exc)  # the view says the episode was abandoned
@@ -266,23 +256,36 @@ class Session:
         with self._lock:
             cached = self._references.get(key)
 
-        def solve_reference() -> ReferenceResult:
+        def solve_reference(report: Callable[[int, Any], None]) -> ReferenceResult:
             with self._reference_lock:  # one run at a time on the reference simulator
                 return run_reference(self._reference_sim, p.g, p.m, p.l, seed=p.seed, excitation=p.excitation,
-                                     should_stop=should_stop)
+                                     should_stop=should_stop, on_progress=lambda r: report(len(r.torques), r))
 
-        reference = None if cached is not None else _Background(solve_reference, name=f"reference-{self.session_id}")
+        reference = None if cached is not None else Lockstep(solve_reference, name=f"reference-{self.session_id}")
 
         def progress(step: MPCProgress) -> None:
-            step.reference = cached if reference is None else reference.result
+            if reference is None:
+                step.reference = cached
+            else:  # the reference's step k + 1 runs while the view draws step k and keeps to real time
+                step.reference = reference.advance(step.k)
+                reference.allow(step.k + 1)
             if job.progress is not None:
                 job.progress(step)
+            if reference is not None:  # and is done before the MPC computes again: never both at once
+                reference.advance(step.k + 1)
 
-        mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop,
-                      excitation=p.excitation, on_progress=progress)
+        try:
+            mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop,
+                          excitation=p.excitation, on_progress=progress, controller=self.controller())
+        except BaseException:
+            if reference is not None:
+                reference.stop()  # never left waiting for a turn
+            raise
         if mpc.cancelled:
+            if reference is not None:
+                reference.stop()  # it sees the same stop signal and ends
             raise Cancelled
-        mpc.reference = cached if reference is None else reference.wait(REFERENCE_WAIT_S)
+        mpc.reference = cached if reference is None else reference.finish(REFERENCE_WAIT_S)
         if reference is not None and reference.error is not None:
             with self._lock:
                 self.last_error = f"reference: {type(reference.error).__name__}: {reference.error}"
@@ -298,6 +301,22 @@ class Session:
             self.mpc_result = mpc
             self.mpc_count += 1
         return mpc
+
+    def controller(self) -> Any:
+        """This tab's swing-up controller (:func:`app.scenario.swing_up_controller`), built and
+        warmed up on first use; used by one computation at a time (the single flight)."""
+        if self._controller is None:
+            self._controller = swing_up_controller(self._predictor)
+        return self._controller
+
+    def _prepare_controller(self) -> None:
+        """Build the controller ahead of the first swing-up; a failure is noted (``last_error``)
+        and met again, and shown, when a swing-up is asked for."""
+        try:
+            self.controller()
+        except Exception as exc:
+            with self._lock:
+                self.last_error = f"controller: {type(exc).__name__}: {exc}"
 
     def _record(self, kind: JobKind, result: Any) -> None:
         recorder = self._recorder

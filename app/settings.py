@@ -39,8 +39,8 @@ class Settings(BaseSettings):
     recordings: Path | None = REPO_ROOT / "recordings"
     """Folder for one Rerun ``.rrd`` per browser tab, or ``None`` to record nothing."""
     torch_threads: int = Field(1, ge=1, le=64)
-    """torch intra-op threads: the explorer's batches are tiny and tabs compute in parallel
-    threads, so one thread each avoids oversubscribing the cores."""
+    """torch intra-op threads and BLAS threads (:mod:`app.threads`): the explorer's batches are
+    tiny and tabs compute in parallel threads, so one thread each avoids oversubscribing the cores."""
     system: str = "mujoco-pendulum"
     """Simulator that plays the true system (``vcnode.systems.get_system`` name)."""
     allowed_hosts: Annotated[list[str], NoDecode] = []

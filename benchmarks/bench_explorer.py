@@ -40,6 +40,7 @@ from websockets.sync.client import connect  # noqa: E402
 from app.explorer import Explorer  # noqa: E402
 from app.main import make_sim  # noqa: E402
 from app.settings import DEFAULT_MODEL  # noqa: E402
+from app.threads import pin_threads  # noqa: E402
 from vcnode.models.checkpoint import load_checkpoint  # noqa: E402
 from vcnode.models.predictor import Predictor  # noqa: E402
 from app.scenario import excitation, observe, run_identify, simulate  # noqa: E402
@@ -111,13 +112,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=40)
     parser.add_argument("--samples", type=int, default=16, help="posterior samples K")
     parser.add_argument("--solver", default="exact")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (the server uses 1)")
+    parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads (the server uses 1)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     predictor = Predictor(load_checkpoint(args.model))
     sim = make_sim("mujoco-pendulum")
     run_identify(predictor, sim, 10.0, 1.0, 1.0, samples=4)  # warm-up, as the server's lifespan
+    pin_threads(args.threads)  # then torch and BLAS threads, as the server's lifespan
 
     port = _free_port()
     server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
@@ -178,7 +180,7 @@ def main() -> None:
         ("round trip (client)", round_trips),
     ]
     print(f"explorer latency, model {args.model}, solver {args.solver}, K = {args.samples}, "
-          f"{args.repeats} slider moves, torch threads {args.threads}, {os.cpu_count()} CPUs")
+          f"{args.repeats} slider moves, torch and BLAS threads {args.threads}, {os.cpu_count()} CPUs")
     print(f"{'what':<28}{'median ms':>11}{'p95 ms':>10}{'ratio':>8}")
     for name, values in rows:
         med, p95 = _stats(values)

@@ -15,6 +15,22 @@ from app.session import Session
 from vcnode.recording import layout as L
 
 
+def assert_timelines_from_the_first_entry(path: Path) -> None:
+    """The recording in ``path`` holds the timeline its blueprint opens on from its first entry on
+    any timeline: in file order, only static chunks (the SDK's properties) come before
+    ``/run/timelines``, which is on both ``step`` and ``mpc_step``."""
+    reader = RrdReader(str(path))
+    chunks = reader.stream().to_chunks()  # the recording's chunks, as the file holds them
+    first = next(i for i, chunk in enumerate(chunks) if not chunk.is_static)
+    assert chunks[first].entity_path == L.RUN_TIMELINES
+    assert {L.STEP, L.MPC_STEP} <= set(chunks[first].timeline_names)
+    (blueprint,) = reader.blueprints()
+    panel = next(c for c in reader.stream(store=blueprint).to_chunks() if c.entity_path == "/time_panel")
+    batch = panel.to_record_batch()
+    (opens_on,) = batch.column(batch.schema.names.index("TimePanelBlueprint:timeline")).to_pylist()[0]
+    assert opens_on in chunks[first].timeline_names
+
+
 def test_each_identification_logs_its_parameters_at_its_step(shipped_predictor, tmp_path: Path) -> None:
     recorder = open_session_recording(tmp_path, "tab-lecture", {"model": "shipped"})
     session = Session("tab-lecture", shipped_predictor, make_sim("mujoco-pendulum"), recorder)
@@ -36,6 +52,7 @@ def test_each_identification_logs_its_parameters_at_its_step(shipped_predictor, 
         assert col(name) == pytest.approx([p[name] for p in asked])
     assert [int(v) for v in col("seed")] == [p["seed"] for p in asked]
     assert col("omega_true") == pytest.approx([r.true_frequency for r in shown])
+    assert_timelines_from_the_first_entry(recorder.path)  # a tab's file opens on step
 
 
 def _swing_up_with_reference():
@@ -102,6 +119,7 @@ def test_the_swing_up_file_opens_on_its_timeline_with_the_reference_and_rounded_
     for timeline in (L.STEP, L.MPC_STEP):
         marker = store.reader(index=timeline, contents=L.RUN_TIMELINES).to_pandas()
         assert list(marker[timeline].astype(int)) == [0]
+    assert_timelines_from_the_first_entry(path)  # a swing-up's file opens on mpc_step
     # the blueprint: the MPC tab on mpc_step; an identification file on step, its tab first
     tabs = build_blueprint(L.MPC_STEP).root_container.contents[1]
     assert tabs.contents[tabs.active_tab].name == "MPC" and build_blueprint().root_container.contents[1].active_tab == 0

@@ -25,7 +25,7 @@ import rerun as rr
 
 from vcnode.recording import layout as L
 from vcnode.recording.blueprint import build_eval_control_blueprint, build_eval_identify_blueprint
-from vcnode.recording.log import log_scalars
+from vcnode.recording.log import log_scalars, log_timelines
 from vcnode.recording.session import RecordingError, check_output_path, close_recording
 
 APP_ID = "vcnode-evaluate"
@@ -68,7 +68,9 @@ def open_eval_recording(path: str | Path, name: str, recording_id: str | None = 
                         blueprint=None) -> rr.RecordingStream:
     """A new recording streaming into ``path`` (checked by :func:`check_eval_path`), with no
     log_tick/log_time timelines and ``blueprint`` (a ``rerun.blueprint.Blueprint``, see
-    :mod:`vcnode.recording.blueprint`) as its default layout, if given."""
+    :mod:`vcnode.recording.blueprint`) as its default layout, if given; its first entry marks
+    ``step`` and ``mpc_step`` at 0 (``/run/timelines``), so the timeline the blueprint opens
+    on exists from the start."""
     path = check_eval_path(path)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id or uuid.uuid4().hex)
     rec.set_log_tick_enabled(False)
@@ -77,6 +79,8 @@ def open_eval_recording(path: str | Path, name: str, recording_id: str | None = 
         rec.save(path, default_blueprint=blueprint)
     except Exception as exc:  # e.g. permission denied after the check
         raise RecordingError(f"cannot write {str(path)!r}: {exc}") from exc
+    log_timelines(rec)  # first: the timeline the blueprint opens on exists from the first entry
+    rec.flush(timeout_sec=0.0)
     rec.send_recording_name(name)
     return rec
 

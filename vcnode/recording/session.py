@@ -134,7 +134,11 @@ def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], record
         _save_with_blueprint(rec, path, app_id, blueprint)
     except Exception as exc:  # e.g. permission denied
         raise RecordingError(f"cannot write {str(path)!r}: {exc}") from exc
-    log_timelines(rec)  # first: the timeline the blueprint names exists from the file's start
+    # first, in a batch of its own: the timelines the blueprint names exist from the recording's
+    # first entry on any timeline (before it: only the SDK's static properties), so a viewer
+    # reading the file never holds a blueprint whose timeline it has not seen
+    log_timelines(rec)
+    rec.flush(timeout_sec=0.0)
     values = _scalar_values(run_info)
     rec.send_recording_name(str(run_info.get("name", path.stem)))
     rec.send_property("run", rr.AnyValues(**values))
