@@ -79,6 +79,10 @@ def register(cli: typer.Typer) -> None:
         context_lsq: Optional[bool] = typer.Option(None, "--context-lsq/--no-context-lsq", help="VCNODETI: the dynamics "
                                                    "encoder also reads the window's least-squares fit of its one-step "
                                                    "changes [default: off, the paper's LSTM alone]; allowed with --init-from."),
+        state_inclusive: Optional[bool] = typer.Option(None, "--state-inclusive/--no-state-inclusive", help="VCNODETI: "
+                                                       "the latent contains the observation, z = [x, ψ(x)], decoded "
+                                                       "exactly (no reconstruction floor) [default: off, the paper's "
+                                                       "MLP decoder]."),
         threads: int = typer.Option(1, help="torch threads per process (1 is fastest on a loaded 2-core machine)."),
         init_from: Optional[str] = typer.Option(None, "--init-from", help="Fine-tune the checkpoint in this directory "
                                                 "(same kind; its normalisation; lr 3e-4 and no teacher forcing unless set)."),
@@ -110,6 +114,7 @@ def register(cli: typer.Typer) -> None:
             config = build_config(system, model, epochs=epochs, steps_per_epoch=steps_per_epoch, minutes=minutes,
                                   seed=seed, batch_size=batch_size, batch_parts=batch_parts, lr=lr,
                                   latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq,
+                                  state_inclusive=state_inclusive,
                                   threads=threads, init_from=init_from, keep_every=keep_every, resume=resume)
             # the output and inputs, before any work: nothing is written for a bad argument
             check_paths(data, out, system, resume=resume, init_from=init_from, verify=True)
@@ -132,7 +137,7 @@ def register(cli: typer.Typer) -> None:
                 system=system, model=model, data=data, out=out, epochs=epochs, steps_per_epoch=steps_per_epoch,
                 minutes=minutes, seed=seed, batch_size=batch_size, batch_parts=batch_parts, lr=lr,
                 latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq, threads=threads,
-                init_from=init_from, keep_every=keep_every, resume=resume, progress=progress,
+                state_inclusive=state_inclusive, init_from=init_from, keep_every=keep_every, resume=resume, progress=progress,
                 verify=False,  # checked above
                 device=device, timeout=timeout))
             _launch(nproc, forwarded, threads)

@@ -69,6 +69,11 @@ class VCNODETIConfig:
     equilibrium is the same for every instance (the spiral: x = 0); with a free offset the random
     initial heads put each window's equilibrium elsewhere and training settled on a fast decay
     (|λ_d| ≈ 0.7) instead of the rotation. True = the paper's heads (Δ, B, o)."""
+    state_inclusive: bool = False
+    """If true, the latent state contains the normalised observation itself, ``z = [x, ψ(x)]``
+    (ψ the encoder MLP, ``latent_dim − obs_dim`` features), and the decoder is exact on those
+    coordinates (the first ``obs_dim`` entries of z, a frozen linear layer): no reconstruction
+    floor, and a linear decoder for the MPC. False = the paper's MLP encoder and decoder."""
     context_lsq: bool = False
     """If true, the dynamics encoder also reads the window's closed-form least-squares fit of its
     one-step changes (:func:`vcnode.models.window_fit.window_fit` of the *clean* observations and

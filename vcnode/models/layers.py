@@ -46,6 +46,39 @@ class MLP(nn.Sequential):
         return y, jac
 
 
+class StateInclusiveEncoder(MLP):
+    """``z = [x, ψ(x)]``: the observation itself followed by an MLP's ``out_dim − in_dim``
+    features (state-inclusive observables, as in EDMD and Deep Koopman). Input ``(..., in)`` ->
+    ``(..., out)``; with :func:`coordinate_decoder` the round trip x → z → x is exact."""
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: int = 128, hidden_layers: int = 4) -> None:
+        if out_dim <= in_dim:
+            raise ValueError(f"a state-inclusive latent needs more dimensions ({out_dim}) than the observation ({in_dim})")
+        super().__init__(in_dim, out_dim - in_dim, hidden, hidden_layers)
+        #: the size of z (``out_dim`` stays the MLP's own, ψ's, for the MLP's code)
+        self.latent_dim = out_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.cat([x, super().forward(x)], dim=-1)
+
+    def value_and_jacobian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        psi, jac = super().value_and_jacobian(x)
+        eye = torch.eye(self.in_dim, dtype=x.dtype).expand(len(x), -1, -1)
+        return torch.cat([x, psi], dim=-1), torch.cat([eye, jac], dim=1)
+
+
+def coordinate_decoder(latent_dim: int, obs_dim: int) -> MLP:
+    """The decoder of a state-inclusive latent: the first ``obs_dim`` coordinates of z, as a
+    one-layer :class:`MLP` with weight ``[I 0]`` and bias 0, frozen (``requires_grad`` off)."""
+    decoder = MLP(latent_dim, obs_dim, hidden_layers=0)
+    with torch.no_grad():
+        decoder[0].weight.zero_()
+        decoder[0].weight[:, :obs_dim] = torch.eye(obs_dim)
+        decoder[0].bias.zero_()
+    decoder.requires_grad_(False)
+    return decoder
+
+
 class DynamicsEncoder(nn.Module):
     """Bidirectional LSTM over a context sequence -> Gaussian posterior over the embedding d.
 

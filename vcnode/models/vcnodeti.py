@@ -13,6 +13,9 @@ Pipeline (normalised units; N context pairs, H future controls)::
     z_{N+1..N+H}  = ODESolve(z_N = φ_enc(x0), F=Δ/dt, G=B/dt, c=o/dt, u_{N..N+H-1})
     x_t           = φ_dec(z_t)                            MLP nz -> dx (4 × 128, ReLU)
 
+With ``state_inclusive`` the encoder is ``z = [x, ψ(x)]`` (ψ the MLP, nz − dx features) and the
+decoder the first dx coordinates of z (exact, linear).
+
 The deviation Δ is the forward-Euler deviation from identity: the Euler discrete matrix is
 ``A = I + Δ``, the continuous generator ``F = Δ/dt``, and the zero-order-hold matrices
 ``[A_d B_d o_d] = expm([[F, G, c], [0, 0, 0]]·dt)`` (``latent.py``) are what ``identify`` returns
@@ -32,7 +35,7 @@ from vcnode.models.base import (
 )
 from vcnode.models.config import VCNODETIConfig
 from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
-from vcnode.models.layers import MLP, DynamicsEncoder
+from vcnode.models.layers import MLP, DynamicsEncoder, StateInclusiveEncoder, coordinate_decoder
 from vcnode.models.rollout_loss import latent_rollout_loss
 from vcnode.models.solvers import rollout
 from vcnode.models.window_fit import window_fit, window_fit_dim
@@ -68,8 +71,12 @@ class VCNODETI(Model):
         super().__init__()
         self.config = config
         c = config
-        self.encoder = MLP(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
-        self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)
+        if c.state_inclusive:  # z = [x, ψ(x)], decoded exactly: no reconstruction floor
+            self.encoder = StateInclusiveEncoder(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
+            self.decoder = coordinate_decoder(c.latent_dim, c.obs_dim)
+        else:
+            self.encoder = MLP(c.obs_dim, c.latent_dim, c.hidden, c.hidden_layers)
+            self.decoder = MLP(c.latent_dim, c.obs_dim, c.hidden, c.hidden_layers)
         context_dim = (2 if c.context_standardize else 1) * c.latent_dim + c.action_dim
         self.dynamics_encoder = DynamicsEncoder(context_dim, c.embed_dim, c.lstm_hidden, c.lstm_layers)
         self.phi_dynamics = MLP(c.embed_dim, c.embed_dim, c.hidden, c.hidden_layers) if c.phi_dynamics else nn.Identity()

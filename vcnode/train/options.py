@@ -46,6 +46,7 @@ def build_config(system: str, model: str, *, epochs: int | None = None, steps_pe
                  minutes: float | None = None, seed: int = 0, batch_size: int | None = None,
                  batch_parts: int | None = None, lr: float | None = None, latent_dim: int | None = None,
                  param_weight: float | None = None, context_lsq: bool | None = None, threads: int = 1,
+                 state_inclusive: bool | None = None,
                  init_from: str | None = None, keep_every: int = 0, resume: bool = False) -> TrainConfig:
     """The validated :class:`TrainConfig` of the command's options (``None``: the system's default)."""
     from vcnode.models.registry import MODEL_KINDS
@@ -68,9 +69,12 @@ def build_config(system: str, model: str, *, epochs: int | None = None, steps_pe
         raise OptionError(f"model {model!r} has no privileged-parameter term; drop --param-weight")
     if context_lsq is not None and "context_lsq" not in fields:
         raise OptionError(f"model {model!r} has no window fit to read; drop --context-lsq")
+    if state_inclusive is not None and "state_inclusive" not in fields:
+        raise OptionError(f"model {model!r} has no state-inclusive latent; drop --state-inclusive")
     if param_weight is not None and param_weight < 0:
         raise OptionError(f"--param-weight must be >= 0, got {param_weight}")
-    model_overrides = dict(latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq)
+    model_overrides = dict(latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq,
+                           state_inclusive=state_inclusive)
     model_overrides = {k: v for k, v in model_overrides.items() if v is not None}
     if model_overrides:
         overrides["model_overrides"] = model_overrides
@@ -184,7 +188,7 @@ def check_paths(data: Sequence[str] | None, out: str, system: str, *, resume: bo
 
 
 #: options that are on/off flags: ``--name`` / ``--no-name`` (``resume`` has no ``--no-`` form)
-_FLAGS = ("context_lsq", "progress", "verify")
+_FLAGS = ("context_lsq", "state_inclusive", "progress", "verify")
 
 
 def torchrun_args(options: dict[str, Any]) -> list[str]:
