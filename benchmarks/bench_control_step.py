@@ -18,7 +18,9 @@ solves, rollouts, the round-trip zero), measured by wrapping those functions; an
 torques' largest difference between the two (closed loops: one rounding apart, two episodes can
 part ways; ``tests/test_realtime_plans.py`` compares plans on the same inputs).
 Run: ``python benchmarks/bench_control_step.py [--episodes 6] [--baseline 87457e7]``
-(87457e7: the last commit before the real-time step).
+(87457e7: the last commit before the real-time step; ``--baseline HEAD`` compares the working
+tree with the last commit). A part that runs in only some steps (identification: the
+persistent-excitation gate skips held windows) is also summarised over the steps it ran in.
 """
 
 from __future__ import annotations
@@ -175,10 +177,15 @@ def main() -> None:
     rows = [p for r in ours for p in r["parts"]]
     names = sorted({k for p in rows for k in p}, key=lambda k: -np.median([p.get(k, 0.0) for p in rows]))
     print("\nours, per step (ms; a part nested in another is counted in both):")
-    print(f"{'part':24} {'median':>8} {'p95':>8}")
+    print(f"{'part':34} {'median':>8} {'p95':>8}")
     for k in names:
         v = np.array([p.get(k, 0.0) for p in rows]) * 1e3
-        print(f"{k:24} {np.median(v):8.2f} {np.percentile(v, 95):8.2f}")
+        print(f"{k:34} {np.median(v):8.2f} {np.percentile(v, 95):8.2f}")
+    for k in names:
+        v = np.array([p[k] for p in rows if p.get(k, 0.0) > 0]) * 1e3
+        if 0 < len(v) < 0.9 * len(rows):
+            print(f"{k + ' (when it ran)':34} {np.median(v):8.2f} {np.percentile(v, 95):8.2f}"
+                  f"   in {len(v)} of {len(rows)} steps")
     diff = max(np.abs(np.array(a["firsts"]) - np.array(b["firsts"])).max() for a, b in zip(ours, theirs))
     print(f"\nlargest difference of the applied torques between the two over whole episodes: {diff:.2e} N·m")
 

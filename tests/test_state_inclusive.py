@@ -74,3 +74,23 @@ def test_the_option_is_refused_for_a_model_without_it(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "state-inclusive" in lines[0], r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_the_predictor_uses_exact_numpy_copies_of_a_state_inclusive_model(tmp_path):
+    from vcnode.data.normalize import MinMaxNormalizer
+    from vcnode.models.checkpoint import save_checkpoint
+    from vcnode.models.predictor import Predictor
+
+    m = model(context_lsq=True)
+    norm = {"x": MinMaxNormalizer([-2.4, -5, -1, -1, -10], [2.4, 5, 1, 1, 10]), "u": MinMaxNormalizer([-10], [10])}
+    path = save_checkpoint(tmp_path / "ckpt", m, norm, {"system": "cartpole"}, system="cartpole")
+    fast, slow = Predictor.load(path), Predictor.load(path, numpy_identify=False)
+    assert fast._encoder_np is not None and fast._identify_np is not None  # numpy copies, checked when loaded
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-2, 2, (6, 5))
+    np.testing.assert_allclose(fast.decode(fast.encode(x)), x, atol=1e-5)  # exact but for float32
+    xh, uh = rng.uniform(-1, 1, (2, 30, 5)), rng.uniform(-10, 10, (2, 30, 1))
+    a, b = fast.identify(xh, uh), slow.identify(xh, uh)
+    np.testing.assert_allclose(a.A_d, b.A_d, atol=1e-5)
+    _, jac = fast.decode_with_jacobian(fast.encode(x))
+    np.testing.assert_allclose(jac, np.broadcast_to(jac[0], jac.shape), atol=1e-6)  # a linear decoder
