@@ -68,3 +68,22 @@ def test_unknown_feedback_is_one_error_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2 and not out.exists()
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: --feedback:"), r.stderr
+
+
+def test_the_recorded_command_regenerates_the_file(tmp_path):
+    from vcnode.data.generate import load_dataset
+    from vcnode.train.loop import generate_command
+
+    first = tmp_path / "a.npz"
+    r = subprocess.run([sys.executable, "-m", "app.cli", "generate", "cartpole", "--episodes", "4", "--steps", "40",
+                        "--seed", "6", "--start", "random", "--feedback", "track", "--out", str(first)], cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ds = load_dataset(first)
+    again = tmp_path / "b.npz"
+    command = generate_command(dict(path=str(again), config=ds.config))
+    assert "--feedback track" in command
+    r = subprocess.run([sys.executable, "-m", "app.cli", *command.split()[1:]], cwd=REPO, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert first.read_bytes() == again.read_bytes()

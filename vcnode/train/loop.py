@@ -204,6 +204,8 @@ def generate_command(source: dict[str, Any]) -> str:
         parts.append("--nominal")
     if c.get("params", "normal") != "normal":
         parts += ["--params", str(c["params"])]
+    if c.get("feedback", "none") != "none":
+        parts += ["--feedback", str(c["feedback"])]
     if source.get("shard_episodes"):
         parts += ["--shard-episodes", str(source["shard_episodes"])]
     parts += ["--out", source["path"]]
