@@ -75,7 +75,7 @@ from vcnode.data.generate import check_writable
 from vcnode.data.randomize import sample_params
 from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
 from vcnode.evaluate.failure_modes import episode_modes, mode_fractions
-from vcnode.evaluate.pool import cached_predictor, run_tasks
+from vcnode.evaluate.pool import cached_predictor, run_tasks, stats_ms
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import check_excitation, excitation_actions, make_excitation
@@ -195,14 +195,6 @@ def run_task(task: dict) -> dict:
     }
 
 
-def _stats_ms(seconds: np.ndarray) -> dict[str, float]:
-    s = np.asarray(seconds, dtype=np.float64)
-    s = s[np.isfinite(s)]
-    if s.size == 0:
-        return {"median": float("nan"), "p95": float("nan")}
-    return {"median": float(np.median(s) * 1e3), "p95": float(np.percentile(s, 95) * 1e3)}
-
-
 def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray, excitation: np.ndarray) -> dict:
     """Single-instance latencies of the learned controller (one episode, ``latency_steps``
     controlled steps, this process). Returns ``{"identify_s", "qp_s"}`` arrays."""
@@ -306,11 +298,11 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
         solve_all = np.concatenate([merged[(s, "vcnode")]["solve_s"] for s in cfg.starts])
         idb = np.concatenate([merged[(s, "vcnode")]["identify_per_instance_s"] for s in cfg.starts])
         latency = {
-            "identify_single": _stats_ms(probe["identify_s"]) if probe else _stats_ms(np.array([])),
-            "identify_batched_per_instance": _stats_ms(idb),
-            "qp": _stats_ms(qp_all),
-            "qp_solve": _stats_ms(solve_all),
-            "total_single": _stats_ms(probe["identify_s"] + probe["qp_s"]) if probe else _stats_ms(np.array([])),
+            "identify_single": stats_ms(probe["identify_s"]) if probe else stats_ms(np.array([])),
+            "identify_batched_per_instance": stats_ms(idb),
+            "qp": stats_ms(qp_all),
+            "qp_solve": stats_ms(solve_all),
+            "total_single": stats_ms(probe["identify_s"] + probe["qp_s"]) if probe else stats_ms(np.array([])),
         }
     png = None
     if cfg.png:

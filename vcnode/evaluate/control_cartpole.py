@@ -45,7 +45,7 @@ import numpy as np
 from vcnode.data.excitation import perlin_actions
 from vcnode.data.generate import check_writable, write_npz
 from vcnode.data.randomize import sample_params
-from vcnode.evaluate.pool import cached_predictor, run_tasks
+from vcnode.evaluate.pool import cached_predictor, run_tasks, stats_ms
 from vcnode.mpc.cartpole.energy_lqr import CartPoleEnergyLQR
 from vcnode.mpc.cartpole.excitation import CartPoleExcitation
 from vcnode.mpc.cartpole.ilqr import CartPoleILQR
@@ -129,14 +129,6 @@ def run_task(task: dict) -> dict:
             "trace_index": task["index"][keep], "trace_state": ep.state[keep]}
 
 
-def _stats_ms(seconds: np.ndarray) -> dict[str, float]:
-    s = np.asarray(seconds, dtype=np.float64)
-    s = s[np.isfinite(s)]
-    if s.size == 0:
-        return {"median": float("nan"), "p95": float("nan")}
-    return {"median": float(np.median(s) * 1e3), "p95": float(np.percentile(s, 95) * 1e3)}
-
-
 def _check(cfg: CartPoleEvalConfig) -> None:
     if cfg.instances < 1:
         raise ValueError(f"instances must be at least 1, got {cfg.instances}")
@@ -192,8 +184,8 @@ def evaluate_cartpole(cfg: CartPoleEvalConfig) -> dict[str, Any]:
             }
     latency = None
     if "vcnode" in cfg.controllers:
-        latency = {"qp": _stats_ms(np.concatenate([merged[(s, "vcnode")]["qp_s"] for s in cfg.starts])),
-                   "identify_batched_per_instance": _stats_ms(np.concatenate(
+        latency = {"qp": stats_ms(np.concatenate([merged[(s, "vcnode")]["qp_s"] for s in cfg.starts])),
+                   "identify_batched_per_instance": stats_ms(np.concatenate(
                        [merged[(s, "vcnode")]["identify_per_instance_s"] for s in cfg.starts]))}
     if cfg.outcomes:
         arrays = {"params": params, "param_names": np.array(system.param_names)}

@@ -51,4 +51,15 @@ def run_tasks(fn: Callable[[dict], dict], tasks: list[dict], workers: int, progr
     return outputs
 
 
-__all__ = ["cached_predictor", "run_tasks", "worker_init"]
+def stats_ms(seconds) -> dict[str, float]:
+    """``{"median", "p95"}`` in milliseconds of the finite entries of ``seconds`` (NaN if none)."""
+    import numpy as np
+
+    s = np.asarray(seconds, dtype=np.float64)
+    s = s[np.isfinite(s)]
+    if s.size == 0:
+        return {"median": float("nan"), "p95": float("nan")}
+    return {"median": float(np.median(s) * 1e3), "p95": float(np.percentile(s, 95) * 1e3)}
+
+
+__all__ = ["cached_predictor", "run_tasks", "stats_ms", "worker_init"]
