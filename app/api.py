@@ -34,6 +34,7 @@ from app.schemas import (
     identify_response,
     mpc_response,
 )
+from app.limits import SystemName
 from app.scenario import run_identify, run_mpc
 
 router = APIRouter(prefix="/api", tags=["explorer"])
@@ -83,16 +84,22 @@ async def health(request: Request) -> Health:
                   compute=compute)
 
 
-@router.get("/model", responses=READ_ERRORS)
-async def model_card(request: Request) -> dict[str, Any]:
-    """The model card: architecture summary, training system and the saved card."""
+@router.get("/model", responses={**READ_ERRORS, 422: COMPUTE_ERRORS[422],
+                                   503: {"model": Problem, "description": "the system's model cannot be loaded"}})
+async def model_card(request: Request, system: SystemName = "pendulum") -> dict[str, Any]:
+    """The model card of ``system`` (the pendulum's by default; the cart-pole's is loaded on
+    first use): architecture summary, training system and the saved card."""
     ctx = _ctx(request)
-    loaded = ctx.predictor.loaded
+    if system == "pendulum":
+        predictor, path = ctx.predictor, ctx.settings.model
+    else:
+        predictor, path = await cartpole_predictor(ctx), ctx.settings.cartpole_model
+    loaded = predictor.loaded
     cfg = loaded.config.get("model_config", {})
     card = loaded.card
     return {
         "model": loaded.kind,
-        "path": str(ctx.settings.model),
+        "path": str(path),
         "system": loaded.system,
         "dt": loaded.dt,
         "latent_dim": cfg.get("latent_dim"),
@@ -104,6 +111,18 @@ async def model_card(request: Request) -> dict[str, Any]:
         "model_config": cfg,
         "card": card,
     }
+
+
+async def cartpole_predictor(ctx: Any) -> Any:
+    """The cart-pole's model (loaded off the event loop on first use); 503 when it cannot be."""
+    import asyncio
+
+    from app.cartpole_backend import CartPoleUnavailable
+
+    try:
+        return await asyncio.to_thread(ctx.cartpole.predictor)
+    except CartPoleUnavailable as exc:
+        raise HTTPException(status_code=503, detail=str(exc)) from None
 
 
 def _training_summary(card: dict[str, Any]) -> str | None:
@@ -151,9 +170,9 @@ async def mpc(body: MPCRequest, request: Request) -> Response:
 
 @router.get("/sessions", responses=READ_ERRORS)
 async def sessions(request: Request) -> list[dict[str, Any]]:
-    """What every open browser tab currently shows (parameters, eigenvalues, prediction):
-    for debugging and the browser test."""
-    return [s.snapshot() for s in _ctx(request).explorer.sessions()]
+    """What every open browser tab currently shows (parameters, eigenvalues, prediction; the
+    shown ``system`` and, once shown, the ``cartpole``'s): for debugging and the browser tests."""
+    return _ctx(request).explorer.snapshots()
 
 
 @router.get("/recordings", response_model=RecordingList, responses=READ_ERRORS)

@@ -33,7 +33,9 @@ class Explorer:
     can go away while its GUI is still being built: the disconnect then marks it, and the
     connect closes the new tab itself. A tab that fails to build is closed too, so every
     session (its recording stream, threads and simulators) ends with its tab. Each session
-    gets two simulators from ``make_sim``: the learned MPC's and the true-dynamics reference's. ``pool``: the
+    gets two simulators from ``make_sim``: the learned MPC's and the true-dynamics reference's.
+``cartpole``: the server's :class:`app.cartpole_backend.CartPoleBackend` (a tab's system
+selector builds its cart-pole from it), or None (no cart-pole). ``pool``: the
     server's :class:`app.compute.ComputePool` (tabs compute on its workers), or None (each
     tab computes in viser's callback threads). A tab whose canvas is at least
     :data:`app.layout.LECTURE_MIN_WIDTH` px wide starts in the lecture layout."""
@@ -46,6 +48,7 @@ class Explorer:
         recordings: Path | None = None,
         model_path: str = "",
         pool: Any | None = None,
+        cartpole: Any | None = None,
     ) -> None:
         self.server = server
         self._predictor = predictor
@@ -53,6 +56,7 @@ class Explorer:
         self._recordings = recordings
         self._model_path = model_path
         self._pool = pool
+        self._cartpole = cartpole
         self._tabs: dict[int, ExplorerTab] = {}
         self._building: set[int] = set()
         self._gone: set[int] = set()
@@ -94,7 +98,7 @@ class Explorer:
                 width = int(client.camera.image_width)
             except Exception:  # no camera message yet
                 width = 0
-            tab = ExplorerTab(client, session, lecture=layout.starts_in_lecture(width))
+            tab = ExplorerTab(client, session, lecture=layout.starts_in_lecture(width), cartpole=self._cartpole)
         except Exception as exc:  # the tab went away while its GUI was built, or a bug: release it all
             if session is not None:
                 session.close()
@@ -135,13 +139,18 @@ class Explorer:
         """Sessions of the open tabs."""
         return [tab.session for tab in self.tabs()]
 
+    def snapshots(self) -> list[dict[str, Any]]:
+        """What every open tab shows (:meth:`app.tab.ExplorerTab.snapshot`), for ``GET /api/sessions``."""
+        return [tab.snapshot() for tab in self.tabs()]
+
     def active_recordings(self) -> set[Path]:
-        """Files still being written by open tabs (resolved paths)."""
+        """Files still being written by open tabs (resolved paths; the cart-pole's too)."""
         out = set()
-        for s in self.sessions():
-            recorder = getattr(s, "_recorder", None)
+        for tab in self.tabs():
+            recorder = getattr(tab.session, "_recorder", None)
             if recorder is not None:
                 out.add(recorder.path.resolve())
+            out.update(Path(p).resolve() for p in tab.switch.recording_paths())
         return out
 
     def close(self) -> None:

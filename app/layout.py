@@ -11,7 +11,8 @@ eigenvalues, the MPC closed loop.
 - **compact**: the controls left, one narrower column of the three plot panels stacked on
   the right, the 3-D view larger.
 
-Plot heights (px) per layout are in :data:`HEIGHTS`, scaled by the presentation scale.
+Plot heights (px) per layout are in :data:`HEIGHTS`, scaled by the presentation scale; the
+cart-pole's plots (``cp_*``) sit in the same panels as the pendulum's.
 """
 
 from __future__ import annotations
@@ -31,11 +32,17 @@ HEIGHTS = {"lecture": {"timeline": 170, "torque": 100, "theta_dot": 170, "eigen"
                        "cost": 150},
            "compact": {"timeline": 170, "torque": 70, "theta_dot": 140, "eigen": 250, "mpc": 170, "mpc_torque": 75,
                        "cost": 120}}
+#: the cart-pole's plots (its panels take the pendulum's places: :class:`Panels`, :func:`apply`)
+HEIGHTS["lecture"].update(cp_theta=120, cp_x=90, cp_force=70, cp_mpc_theta=125, cp_mpc_x=90, cp_mpc_force=70,
+                          cp_cost=150)
+HEIGHTS["compact"].update(cp_theta=120, cp_x=85, cp_force=65, cp_mpc_theta=120, cp_mpc_x=85, cp_mpc_force=65,
+                          cp_cost=120)
 
 
 @dataclass
 class Panels:
-    """The three plot panels of a tab (viser ``PanelHandle``s)."""
+    """The three plot panels of a tab (viser ``PanelHandle``s); the cart-pole's plots go into
+    the same panels (one system's plots are visible at a time)."""
 
     prediction: Any
     eigen: Any

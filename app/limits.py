@@ -8,7 +8,8 @@ tab sends over the websocket meets exactly the limits of ``POST /api/identify``.
 Types are strict: a boolean or a string is never a number (``"seed": true``, ``"g": "1_0"``
 are refused), an integer field takes whole numbers only (``4`` or, as JSON Schema says,
 ``4.0``; never ``4.5``), NaN and ±inf are refused. Parameters may go beyond the training range (0.4–1.6 × nominal) up to
-:data:`PARAM_LIMITS` (0.2–2 × nominal); results say which are out of distribution.
+:data:`PARAM_LIMITS` (0.2–2 × nominal); results say which are out of distribution. The
+cart-pole's four parameters follow the same rules (:data:`CARTPOLE_LIMITS`, :class:`CartPoleControls`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
-from app.scenario import NOMINAL, SOLVERS, TRAINING_RANGE
+from app.scenario import CARTPOLE_NOMINAL, CARTPOLE_UNITS, NOMINAL, SOLVERS, TRAINING_RANGE
 
 #: how far the explorer lets each parameter go: 0.2–2 × nominal (g m/s², m kg, l m)
 EXPLORER_RANGE = (0.2, 2.0)
@@ -83,6 +84,58 @@ class Controls(BaseModel):
     excitation: Excitation = "pump"
 
 
+# -- the cart-pole (g, m_cart, m_pole, l; the same rules) ---------------------------------------
+#: the systems a tab can show, by name, and how the page's selector names them
+SYSTEMS = ("pendulum", "cartpole")
+SYSTEM_LABELS = {"pendulum": "pendulum", "cartpole": "cart-pole"}
+SystemName = Literal["pendulum", "cartpole"]
+#: 0.2–2 × nominal and the training range 0.4–1.6 × nominal (rounded: 0.02, not 0.020000000000000004)
+CARTPOLE_LIMITS: dict[str, tuple[float, float]] = {
+    k: (round(EXPLORER_RANGE[0] * v, 9), round(EXPLORER_RANGE[1] * v, 9)) for k, v in CARTPOLE_NOMINAL.items()}
+CARTPOLE_TRAINING_LIMITS: dict[str, tuple[float, float]] = {
+    k: (round(TRAINING_RANGE[0] * v, 9), round(TRAINING_RANGE[1] * v, 9)) for k, v in CARTPOLE_NOMINAL.items()}
+#: closed-loop steps of one cart-pole swing-up (0.02 s each; the success rule judges the last 100)
+CARTPOLE_STEPS_RANGE = (130, 1000)
+
+
+def _cartpole_param(name: str) -> Any:
+    lo, hi = CARTPOLE_LIMITS[name]
+    tlo, thi = CARTPOLE_TRAINING_LIMITS[name]
+    return Field(ge=lo, le=hi, strict=True, allow_inf_nan=False,
+                 description=f"{name} in {CARTPOLE_UNITS[name]}, {lo:g}–{hi:g} (trained on {tlo:g}–{thi:g})")
+
+
+CartGravity = Annotated[float, _cartpole_param("g")]
+CartMass = Annotated[float, _cartpole_param("m_cart")]
+PoleMass = Annotated[float, _cartpole_param("m_pole")]
+PoleHalfLength = Annotated[float, _cartpole_param("l")]
+CartPoleSteps = Annotated[int, Field(ge=CARTPOLE_STEPS_RANGE[0], le=CARTPOLE_STEPS_RANGE[1], strict=True,
+                                     description="closed-loop control steps (0.02 s each)"), Whole]
+
+
+class CartPoleControls(BaseModel):
+    """Everything a tab's cart-pole controls can say, with the API's types and bounds."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    g: CartGravity = CARTPOLE_NOMINAL["g"]
+    m_cart: CartMass = CARTPOLE_NOMINAL["m_cart"]
+    m_pole: PoleMass = CARTPOLE_NOMINAL["m_pole"]
+    l: PoleHalfLength = CARTPOLE_NOMINAL["l"]  # noqa: E741
+    seed: Seed = 0
+    solver: Solver = "exact"
+    samples: Samples = 16
+
+
+def system_name(value: Any) -> str:
+    """The system a selector's value names (``"pendulum"``, ``"cart-pole"`` or ``"cartpole"``),
+    or ``ValueError`` naming the choices."""
+    for name, label in SYSTEM_LABELS.items():
+        if value in (name, label):
+            return name
+    raise ValueError(f"system: unknown system {quote(value)}; choose {' or '.join(SYSTEM_LABELS.values())}")
+
+
 def quote(value: Any, limit: int = QUOTE_CHARS) -> str:
     """``repr(value)`` cut to ``limit`` characters (``…`` and the full length when cut), so a
     refused 10 MB value never becomes a 10 MB message. Containers are not walked in full."""
@@ -103,6 +156,14 @@ def error_lines(errors: list[dict[str, Any]]) -> list[str]:
             got = f" (got {quote(err['input'])})"
         lines.append(f"{where}: {err.get('msg', 'invalid')}{got}")
     return lines
+
+
+def check_cartpole_controls(values: dict[str, Any]) -> CartPoleControls:
+    """``values`` as :class:`CartPoleControls`, or ``ValueError`` naming the field (as :func:`check_controls`)."""
+    try:
+        return CartPoleControls.model_validate(values)
+    except ValidationError as exc:
+        raise ValueError("; ".join(error_lines(exc.errors(include_url=False)))) from None
 
 
 def check_controls(values: dict[str, Any]) -> Controls:

@@ -4,7 +4,8 @@
 
 1. loads the checkpoint (``vcnode.models.checkpoint.load_checkpoint``) into a ``Predictor``
    (unless one is passed in), checks that it models a pendulum, and warms it up with one
-   identification;
+   identification; the cart-pole's model (``settings.cartpole_model``) is loaded when a tab or
+   ``/api/cartpole/*`` first needs it (:mod:`app.cartpole_backend`);
 2. repairs the recordings a killed server left unfinished (and says which);
 3. starts the compute pool (:mod:`app.compute`) and the viser server on
    ``settings.viser_port`` (0: a free port) with the explorer, which gives every browser tab
@@ -73,6 +74,8 @@ class AppContext:
     """:class:`app.compute.ComputePool`"""
     sims: Any
     """:class:`app.compute.SimPool` of the API's requests"""
+    cartpole: Any = None
+    """:class:`app.cartpole_backend.CartPoleBackend`: the cart-pole's model (lazy), simulators, recordings"""
 
 
 def make_sim(system: str) -> Any:
@@ -141,10 +144,12 @@ def create_app(
     settings: Settings | None = None,
     predictor: Any | None = None,
     announce: Callable[[str], None] | None = None,
+    cartpole_predictor: Any | None = None,
 ) -> FastAPI:
     """Build the explorer app. ``predictor``: an already loaded ``Predictor`` (else the
     checkpoint at ``settings.model`` is loaded in the lifespan); ``announce(msg)``: where
-    to say the URL and shutdown (the CLI prints)."""
+    to say the URL and shutdown (the CLI prints); ``cartpole_predictor``: an already loaded
+    cart-pole model (else ``settings.cartpole_model`` is loaded when first needed)."""
     settings = settings or Settings()
     say = announce or (lambda _msg: None)
 
@@ -152,6 +157,7 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         import viser
 
+        from app.cartpole_backend import CartPoleBackend
         from app.compute import ComputePool, SimPool
         from app.explorer import Explorer
         from app.ports import reserve_port
@@ -183,9 +189,11 @@ def create_app(
         if viser_port != requested:
             say(f"note: viser port {requested} was taken; viser listens on {viser_port} instead")
         pool = ComputePool(settings.compute_workers, settings.compute_queue)
+        cartpole = CartPoleBackend(settings.cartpole_model, settings.recordings, predictor=cartpole_predictor,
+                                   submit=pool.submit_tab)
         explorer = Explorer(server, pred, lambda: make_sim(settings.system), settings.recordings,
-                            model_path=str(settings.model), pool=pool)
-        app.state.ctx = AppContext(settings, pred, server, viser_port, explorer, pool, sims)
+                            model_path=str(settings.model), pool=pool, cartpole=cartpole)
+        app.state.ctx = AppContext(settings, pred, server, viser_port, explorer, pool, sims, cartpole)
         say(f"vcnode explorer: http://{settings.host}:{settings.port}/  (viser GUI on port {viser_port}; "
             f"recordings: {settings.recordings or 'off'})")
         try:
@@ -211,7 +219,8 @@ def create_app(
     app = FastAPI(
         title="vcnode explorer",
         description="Few-shot system identification with variational controlled neural ODEs: "
-                    "identify a pendulum from 30 steps, predict, inspect eigenvalues, swing it up with latent MPC.",
+                    "identify a pendulum or a cart-pole from 30 steps, predict, inspect eigenvalues, swing it up "
+                    "with latent MPC.",
         version="0.1.0",
         lifespan=lifespan,
         docs_url=None,  # served below from local files: no CDN, the page works offline
@@ -220,12 +229,14 @@ def create_app(
     app.add_exception_handler(StarletteHTTPException, _on_http_error)  # type: ignore[arg-type]
     app.add_exception_handler(Exception, _on_unexpected)
     # the last one added runs first: Host/Origin and the body limit, then load shedding
-    app.add_middleware(ShedLoad, paths=("/api/identify", "/api/mpc"))
+    app.add_middleware(ShedLoad, paths=("/api/identify", "/api/mpc", "/api/cartpole/identify", "/api/cartpole/mpc"))
     app.add_middleware(RequestGuard, guard=_guard, max_body_bytes=settings.max_body_bytes)
 
     from app.api import files, router
+    from app.api_cartpole import cartpole_router
 
     app.include_router(router)
+    app.include_router(cartpole_router)
     app.include_router(files)
     mount_viser_page(app)  # viser's client from this origin, with the explorer's key guard
     app.mount("/static", MemoryStatic(STATIC_DIR), name="static")

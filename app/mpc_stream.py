@@ -91,7 +91,9 @@ class MPCStream:
         """The plots of the swing-up in ``panel`` (a viser panel)."""
         progress, scale, h = views.empty_progress(), self.tab.scale, self.tab.height
         off = {"show": False}
-        with panel.add_tab("Swing-up (MPC)", viser.Icon.ROCKET):
+        #: the panel's tab (the cart-pole's swing-up goes into it too) and this panel's items in it
+        self.panel_tab = panel.add_tab("Swing-up (MPC)", viser.Icon.ROCKET)
+        with self.panel_tab:
             self.status = gui.add_markdown("not run yet: press **Run MPC**")
             data, series, scales, axes = views.mpc_plot(progress, MPC_HORIZON, scale)
             self.plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off, height=h("mpc"))
@@ -99,12 +101,14 @@ class MPCStream:
             data, series, scales, axes = views.mpc_torque_plot(progress, MPC_HORIZON, scale)
             self.torque_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off, height=h("mpc_torque"))
             self.torque_legend = gui.add_html(views.mpc_torque_legend(scale))
-            with gui.add_folder("cost", expand_by_default=False):
+            with gui.add_folder("cost", expand_by_default=False) as cost_folder:
                 data, series, scales, axes = views.cost_plot(progress, MPC_HORIZON, scale)
                 self.cost_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off, height=h("cost"))
                 self.cost_legend = gui.add_html(views.cost_legend(scale))
-            with gui.add_folder("how the swing-up works", expand_by_default=False):
+            with gui.add_folder("how the swing-up works", expand_by_default=False) as how_folder:
                 gui.add_markdown(STEP_MPC)
+        self.panel_items = [self.status, self.plot, self.legend, self.torque_plot, self.torque_legend, cost_folder,
+                            how_folder]
 
     def wire(self) -> None:
         """Register the buttons' callbacks (last: a callback may run at once)."""

@@ -1,5 +1,8 @@
 """One Rerun recording per browser tab: ``<folder>/<UTC time>-<session id>.rrd``.
 
+A tab that shows the cart-pole records it into a second file, ``…-cartpole.rrd``
+(:func:`open_cartpole_recording`), with the cart-pole's layout and blueprint.
+
 Only glue: the recording itself is :class:`vcnode.recording.session.SessionRecording` (its
 runs sit side by side on the ``step`` and ``mpc_step`` timelines). The file is complete
 (flushed, footer written) after ``close()``, which the server calls when a tab disconnects
@@ -32,6 +35,17 @@ def open_session_recording(folder: Path, session_id: str, run_info: dict[str, An
     path = recording_path(folder, session_id)
     info = {"g": 10.0, "m": 1.0, "l": 1.0, "name": path.stem, "session": session_id, **run_info}
     return SessionRecording(path, APP_ID, info)
+
+
+def open_cartpole_recording(folder: Path, session_id: str, run_info: dict[str, Any]) -> SessionRecording:
+    """A new cart-pole recording for one tab (``<time>-<id>-cartpole.rrd``, the cart-pole's
+    family: :data:`vcnode.recording.cartpole.CARTPOLE`), opened when the tab first shows the cart-pole."""
+    from vcnode.recording.cartpole import CARTPOLE
+
+    path = recording_path(folder, f"{session_id}-cartpole")
+    info = {"g": 9.8, "m_cart": 1.0, "m_pole": 0.1, "l": 0.5, "name": path.stem, "session": session_id,
+            "system": "cartpole", **run_info}
+    return SessionRecording(path, APP_ID, info, family=CARTPOLE)
 
 
 def recording_file(folder: Path, name: str) -> Path | None:

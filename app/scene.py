@@ -18,6 +18,8 @@ from app import views
 from app.scenario import WINDOW, IdentifyResult, MPCProgress
 
 ROD_WIDTH = 0.05
+#: the scene's root frames (identity transforms): hiding them hides the pendulum
+ROOTS = ("/pendulum", "/paths", "/mpc")
 #: the camera's default direction from the pivot (towards +y, a little above) and its look-at
 CAMERA_DIRECTION = np.array([0.0, 1.0, 0.07])
 #: camera distance per metre of rod (plus a little for the pivot)
@@ -56,7 +58,9 @@ class PendulumScene:
         self.client = client
         scene = client.scene
         scene.set_up_direction("+z")
-        scene.add_line_segments("/backdrop", backdrop_grid(), S.RGB["grid"], thickness=0.004)
+        # the roots of everything below, so the pendulum hides as one (the cart-pole shown instead)
+        self.roots = [scene.add_frame(name, show_axes=False) for name in ROOTS]
+        self.backdrop = scene.add_line_segments("/backdrop", backdrop_grid(), S.RGB["grid"], thickness=0.004)
         scene.add_icosphere("/pendulum/pivot", radius=0.04, color=S.RGB["pivot"])
         self.rod = scene.add_frame("/pendulum/true", show_axes=False)
         self.ghosts = [scene.add_frame(f"/pendulum/ghost_{k}", show_axes=False) for k in views.GHOST_STEPS]
@@ -72,6 +76,11 @@ class PendulumScene:
         self.length: float | None = None
         self.framed_length: float | None = None
         self.set_length(length)
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the whole pendulum scene (its rods, paths, plan and backdrop)."""
+        for handle in (*self.roots, self.backdrop):
+            handle.visible = visible
 
     def set_length(self, length: float) -> None:
         """Rebuild the rods for ``length`` m (only when it changed)."""

@@ -331,6 +331,13 @@ class Session:
             with self._lock:
                 self.last_error = f"recording: {exc}"
 
+    def cancel(self) -> None:
+        """Drop the wanted computation and stop a running swing-up (checked every control step),
+        e.g. when the tab switches to another system; the session stays open."""
+        with self._lock:
+            self._wanted = None
+            self._generation += 1
+
     def close(self) -> None:
         """Stop accepting work and close (flush) the recording. Safe to call twice."""
         with self._lock:

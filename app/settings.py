@@ -19,6 +19,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 #: the shipped MuJoCo-pendulum checkpoint
 DEFAULT_MODEL = REPO_ROOT / "assets" / "models" / "mujoco-pendulum-vcnodeti"
 
+#: the shipped MuJoCo-cart-pole checkpoint (the explorer's cart-pole; loaded when first used)
+DEFAULT_CARTPOLE_MODEL = REPO_ROOT / "assets" / "models" / "mujoco-cartpole-vcnodeti"
+
 #: the page at ``/`` and its assets
 STATIC_DIR = REPO_ROOT / "static"
 
@@ -35,7 +38,11 @@ class Settings(BaseSettings):
     viser_port: int = Field(8080, ge=0, le=65535)
     """Port of the viser server (GUI + 3D scene, embedded in the page); 0 picks a free port."""
     model: Path = DEFAULT_MODEL
-    """Checkpoint directory (``weights.safetensors``, ``config.json``, ``card.json``)."""
+    """Checkpoint directory (``weights.safetensors``, ``config.json``, ``card.json``) of the
+    pendulum, the system a tab opens on (loaded and checked at start)."""
+    cartpole_model: Path | None = DEFAULT_CARTPOLE_MODEL
+    """Checkpoint directory of the cart-pole (loaded when a tab or ``/api/cartpole/*`` first
+    needs it: :mod:`app.cartpole_backend`), or ``None`` for no cart-pole."""
     recordings: Path | None = REPO_ROOT / "recordings"
     """Folder for one Rerun ``.rrd`` per browser tab, or ``None`` to record nothing."""
     torch_threads: int = Field(1, ge=1, le=64)
@@ -67,7 +74,7 @@ class Settings(BaseSettings):
             return [part.strip() for part in value.split(",") if part.strip()]
         return value
 
-    @field_validator("recordings", mode="before")
+    @field_validator("recordings", "cartpole_model", mode="before")
     @classmethod
     def _off_means_none(cls, value: object) -> object:
         if isinstance(value, str) and value.strip().lower() in ("", "off", "none", "false", "0"):

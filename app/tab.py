@@ -1,6 +1,7 @@
 """One explorer tab: its GUI, its callbacks and the identification view, for one viser client.
 
-In the control panel: the lecture folder (presets, the step-through with next/back, the
+In the control panel: the system selector (pendulum | cart-pole, :mod:`app.system_switch`;
+the cart-pole's view is :mod:`app.cartpole_tab`), the lecture folder (presets, the step-through with next/back, the
 layout and presentation-scale toggles, reset camera), sliders for g, m, l (training range
 0.4–1.6 × nominal marked, 0.2–2 × allowed and flagged "out of distribution"), the seed,
 solver and posterior samples, and the buttons. Three plot panels (:mod:`app.layout`): the
@@ -32,6 +33,7 @@ from app.playback import Playback
 from app.scenario import SOLVERS, IdentifyResult
 from app.scene import PendulumScene
 from app.session import ExplorerParams, Session
+from app.system_switch import SystemSwitch
 
 INTRO = """**Few-shot system identification.** A pendulum is driven by random torques for 30 steps
 (1.5 s). From those 30 observations alone the model infers a *linear* system in a learned
@@ -53,9 +55,12 @@ def _identify_key(p: ExplorerParams | IdentifyResult) -> tuple:
 class ExplorerTab:
     """GUI, scene and callbacks of one browser tab. ``lecture``: start in the lecture layout."""
 
-    def __init__(self, client: viser.ClientHandle, session: Session, lecture: bool = False) -> None:
+    def __init__(self, client: viser.ClientHandle, session: Session, lecture: bool = False,
+                 cartpole: Any | None = None) -> None:
         self.client = client
         self.session = session
+        #: the system selector and the cart-pole (``cartpole``: the server's app.cartpole_backend.CartPoleBackend)
+        self.switch = SystemSwitch(self, cartpole)
         self.view_lock = threading.RLock()
         self.playback = Playback(client.flush, name=f"playback-{session.session_id}")
         self.lecture = lecture
@@ -81,7 +86,8 @@ class ExplorerTab:
         p = self.session.params
         gui.configure_theme(dark_mode=False, show_logo=False, show_share_button=False)
         self.style = gui.add_html(S.stylesheet(self.scale))
-        gui.add_markdown(INTRO)
+        self.intro = gui.add_markdown(INTRO)
+        self.switch.build(gui)
         with gui.add_folder("Lecture"):
             self.preset_buttons = gui.add_button_group("preset", presets.NAMES)
             self.notice = gui.add_markdown("Pick a preset: each sets the sliders and says what to notice.")
@@ -94,7 +100,7 @@ class ExplorerTab:
                                                  hint="fonts ≥ 16 px and thick lines, for a projector")
             self.camera_button = gui.add_button("Reset camera (C)", icon=viser.Icon.CAMERA)
         self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="nominal pendulum, seed 0")
-        with gui.add_folder("1 · The pendulum"):
+        with gui.add_folder("1 · The pendulum") as pendulum_folder:
             self.sliders: dict[str, viser.GuiSliderHandle] = {}
             for name, unit, step in (("g", "m/s²", 0.1), ("m", "kg", 0.01), ("l", "m", 0.01)):
                 lo, hi = PARAM_LIMITS[name]
@@ -104,7 +110,7 @@ class ExplorerTab:
                     marks=((tlo, f"{tlo:g}"), (thi, f"{thi:g}")),
                     hint=f"trained on {tlo:g}–{thi:g} {unit}; beyond is out of distribution")
             self.ood = gui.add_markdown("")
-        with gui.add_folder("2 · Excite, identify, predict"):
+        with gui.add_folder("2 · Excite, identify, predict") as identify_folder:
             self.seed = gui.add_number("seed", initial_value=p.seed, min=0, max=MAX_SEED, step=1)
             self.new_excitation = gui.add_button("New excitation", icon=viser.Icon.WAVE_SINE,
                                                  hint="next seed: new start state and torques")
@@ -115,8 +121,12 @@ class ExplorerTab:
             self.play_button = gui.add_button("Play the motion", icon=viser.Icon.PLAYER_PLAY,
                                               hint="replay window and prediction in real time")
             self.timing = gui.add_markdown("")
-        with gui.add_folder("3 · Swing up with MPC"):
+        with gui.add_folder("3 · Swing up with MPC") as mpc_folder:
             self.mpc.build_controls(gui, p)
+        #: the pendulum's folders, and with the lecture's presets and step-through what hides for the cart-pole
+        self.pendulum_folders = [pendulum_folder, identify_folder, mpc_folder]
+        self.pendulum_controls = [*self.pendulum_folders, self.preset_buttons, self.notice, self.stage_buttons,
+                                  self.stage_text]
         self.playback_text = gui.add_markdown("")
         self.status = gui.add_markdown("")
         self._build_panels()
@@ -127,7 +137,10 @@ class ExplorerTab:
         pred_panel, eigen_panel, mpc_panel = gui.add_panel(), gui.add_panel(), gui.add_panel()
         self.panels = layout.Panels(pred_panel, eigen_panel, mpc_panel)
         off = {"show": False}
-        with pred_panel.add_tab("Window → prediction", viser.Icon.CHART_LINE):
+        #: the panels' tabs (the cart-pole puts its plots into them) and the pendulum's plots in them
+        self.pred_tab = pred_panel.add_tab("Window → prediction", viser.Icon.CHART_LINE)
+        self.eigen_tab = eigen_panel.add_tab("Eigenvalues", viser.Icon.CHART_DOTS)
+        with self.pred_tab:
             data, series, bands, scales, axes = views.timeline_plot(ident, scale)
             self.timeline_plot = gui.add_uplot(data, series, bands=bands, scales=scales, axes=axes, legend=off,
                                                height=self.height("timeline"))
@@ -136,20 +149,23 @@ class ExplorerTab:
             self.torque_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off,
                                              height=self.height("torque"))
             self.torque_legend = gui.add_html(views.torque_legend(scale))
-            with gui.add_folder("θ̇: predicted vs true", expand_by_default=False):
+            with gui.add_folder("θ̇: predicted vs true", expand_by_default=False) as theta_dot_folder:
                 data, series, bands, scales, axes = views.theta_dot_plot(ident, scale)
                 self.theta_dot_plot = gui.add_uplot(data, series, bands=bands, scales=scales, axes=axes,
                                                     legend=off, height=self.height("theta_dot"))
                 self.theta_dot_legend = gui.add_html(views.theta_dot_legend(ident, scale))
-        with eigen_panel.add_tab("Eigenvalues", viser.Icon.CHART_DOTS):
+        with self.eigen_tab:
             data, series, scales, axes = views.eigen_plot(ident, scale)
             self.eigen_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off,
                                             cursor={"show": False}, aspect=1.0)
             self.eigen_legend = gui.add_html(views.eigen_legend(ident, scale))
             self.frequency = gui.add_markdown("")
-            with gui.add_folder("what the eigenvalues mean", expand_by_default=False):
+            with gui.add_folder("what the eigenvalues mean", expand_by_default=False) as eigen_folder:
                 gui.add_markdown(STEP_EIGEN)
         self.mpc.build_panel(gui, mpc_panel)
+        self.panel_items = [self.timeline_plot, self.timeline_legend, self.torque_plot, self.torque_legend,
+                            theta_dot_folder, self.eigen_plot, self.eigen_legend, self.frequency, eigen_folder,
+                            *self.mpc.panel_items]
 
     def _controls(self) -> dict[str, Any]:
         return {**self.sliders, "seed": self.seed, "solver": self.solver, "samples": self.samples,
@@ -173,6 +189,7 @@ class ExplorerTab:
         self.stage_buttons.on_click(lambda _e: self.go_to_stage(self.stage + (1 if self.stage_buttons.value == NEXT
                                                                               else -1)))
         self.mpc.wire()
+        self.switch.wire()
         self.lecture_toggle.on_update(lambda e: self.set_lecture(bool(self.lecture_toggle.value))
                                       if getattr(e, "client", None) is not None else None)
         self.scale_toggle.on_update(lambda e: self.set_scale(S.PRESENTATION if self.scale_toggle.value else 1.0)
@@ -244,6 +261,8 @@ class ExplorerTab:
         self.request_identify()
 
     def _reset(self) -> None:
+        if self.switch.reset():  # the cart-pole is shown: it resets
+            return
         self._show_controls(self.session.reset())
         self.toast("Reset", "nominal pendulum, seed 0")
         self.mpc.mark_stale()
@@ -251,6 +270,9 @@ class ExplorerTab:
 
     def apply_preset(self, name: str) -> None:
         """Set the sliders to the preset ``name``, say what to notice, identify."""
+        if not self.switch.pendulum:
+            self.say("the presets are the pendulum's: pick the pendulum first")
+            return
         try:
             if name == "unknown planet":
                 self._planet_draws += 1
@@ -268,6 +290,9 @@ class ExplorerTab:
 
     def go_to_stage(self, index: int) -> None:
         """Enter stage ``index`` of the step-through (clamped): say what to notice, do its action."""
+        if not self.switch.pendulum:
+            self.say("the step-through is the pendulum's: pick the pendulum first")
+            return
         stage_index = walkthrough.clamp(index)
         stage = walkthrough.STAGES[stage_index]
         self.stage = stage_index
@@ -303,6 +328,8 @@ class ExplorerTab:
         self.toast("Presentation scale", "on: fonts ≥ 16 px, thick lines" if scale > 1.0 else "off")
 
     def reset_camera(self) -> None:
+        if self.switch.reset_camera():
+            return
         with self.view_lock:
             self.scene.frame(self.session.params.l, reset=True)
         self.toast("Camera", "back to the side view of the swing plane")
@@ -375,6 +402,7 @@ class ExplorerTab:
         if self._shown is not None:
             self._draw_identify(self._shown, restyle=True)
         self.mpc.restyle()
+        self.switch.restyle()
 
     # -- playback of an identification --------------------------------------------------------------
     def play_identify(self, window_only: bool = False) -> None:
@@ -402,6 +430,12 @@ class ExplorerTab:
             self.scene.show_identify(r)
             self.playback_text.content = ""
 
+    def snapshot(self) -> dict[str, Any]:
+        """What this tab shows (``GET /api/sessions``): the pendulum session's summary, the shown
+        ``system`` and, once the tab showed it, the ``cartpole`` session's."""
+        return {**self.session.snapshot(), **self.switch.snapshot()}
+
     def close(self) -> None:
         self.playback.stop()
+        self.switch.close()
         self.session.close()

@@ -3,9 +3,10 @@
 Subprotocol ``viser-v<version>``; client -> server frames are msgpack, server -> client
 frames ``[8 B size][8 B compressed size][zstd msgpack]``; the first message is a
 ``ViewerCameraMessage`` (only then is the connection a client, and the explorer builds its
-tab). The client remembers every GUI element by label (``uuid(label)``) and the last
-content of each markdown element, so a test can move a control as a page would and read
-what the tab shows.
+tab). The client remembers every GUI element by label (``uuid(label)``), the last
+content of each markdown element, each element's visibility and, per uPlot chart (found by
+its y axis title), how often its data arrived, so a test can move a control as a page would
+and read what the tab shows.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ class ViserClient:
         self._lock = threading.Lock()
         self._uuids: dict[str, str] = {}
         self._markdown: dict[str, str] = {}
+        self._plots: dict[str, str | None] = {}  # uuid -> the y axis title of a uPlot chart
+        self._plot_data: dict[str, int] = {}  # uuid -> data messages so far (its first included)
+        self._visible: dict[str, bool] = {}  # uuid -> the element's last visibility
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         if camera:
@@ -70,6 +74,17 @@ class ViserClient:
         with self._lock:
             return next((c for c in self._markdown.values() if text in c), None)
 
+    def plots(self, y_title: str, visible: bool | None = None) -> list[str]:
+        """The uPlot charts whose y axis is titled ``y_title`` (visible or hidden ones only, if given)."""
+        with self._lock:
+            return [u for u, t in self._plots.items() if t == y_title
+                    and (visible is None or self._visible.get(u, True) == visible)]
+
+    def plot_data(self, uuid: str) -> int:
+        """How many times a chart's data arrived (its creation counts once)."""
+        with self._lock:
+            return self._plot_data.get(uuid, 0)
+
     def forget_markdown(self) -> None:
         """Forget the markdown seen so far (to wait for a new message)."""
         with self._lock:
@@ -86,11 +101,23 @@ class ViserClient:
                         props = message.get("props") or {}
                         if kind.startswith("Gui") and "label" in props:
                             self._uuids[props["label"]] = message["uuid"]
+                        uuid = message.get("uuid")
+                        if kind == "GuiUplotMessage":
+                            axes = props.get("axes") or []
+                            second = axes[1] if len(axes) > 1 and isinstance(axes[1], dict) else {}
+                            self._plots[uuid] = second.get("label")
+                            self._plot_data[uuid] = 1
+                        if kind.startswith("Gui") and "visible" in props:
+                            self._visible[uuid] = bool(props["visible"])
                         if kind == "GuiMarkdownMessage":  # viser keeps the text in the private prop _markdown
                             self._markdown[message["uuid"]] = str(props.get("_markdown", ""))
                         updates = message.get("updates") or {}
                         if kind == "GuiUpdateMessage" and "_markdown" in updates:
                             self._markdown[message["uuid"]] = str(updates["_markdown"])
+                        if kind == "GuiUpdateMessage" and "data" in updates and uuid in self._plot_data:
+                            self._plot_data[uuid] += 1
+                        if kind == "GuiUpdateMessage" and "visible" in updates:
+                            self._visible[uuid] = bool(updates["visible"])
         except Exception:  # the server went away or the test closed the socket: the reader ends
             return
 

@@ -4,7 +4,8 @@ Starts the FastAPI page and API (uvicorn) and the viser GUI server in one proces
 the URL, and shuts both down cleanly on Ctrl-C or SIGTERM (recordings are flushed). Only
 pages of the explorer itself may drive it (``--allow-host`` / ``--allow-origin`` widen that
 on purpose, see :mod:`app.guard`). A bad argument (a taken port, a checkpoint that is no
-pendulum model, a recordings path that is a file or lies in a missing folder) prints one
+pendulum model, a cart-pole checkpoint folder without ``config.json``, a recordings path that
+is a file or lies in a missing folder) prints one
 ``error: --option: ...`` line and exits 2 before anything listens.
 """
 
@@ -26,6 +27,10 @@ def register(cli: typer.Typer) -> None:
         port: int = typer.Option(8000, min=0, max=65535, help="HTTP port of the page and /api; 0 = any free port."),
         viser_port: int = typer.Option(8080, min=0, max=65535, help="Port of the viser GUI server; 0 = any free port."),
         model: Path = typer.Option(None, help="Checkpoint directory (default: the shipped MuJoCo-pendulum model)."),
+        cartpole_model: Path = typer.Option(None, "--cartpole-model",
+                                            help="Cart-pole checkpoint directory (default: the shipped MuJoCo-cart-pole "
+                                                 "model), loaded when a tab first shows the cart-pole."),
+        no_cartpole: bool = typer.Option(False, "--no-cartpole", help="Offer the pendulum only."),
         recordings: Path = typer.Option(None, help="Folder for one Rerun .rrd per browser tab (default: ./recordings)."),
         no_recordings: bool = typer.Option(False, "--no-recordings", help="Record nothing."),
         log_level: str = typer.Option("warning", help="uvicorn log level."),
@@ -53,6 +58,12 @@ def register(cli: typer.Typer) -> None:
         overrides: dict[str, object] = {"host": host}
         if model is not None:
             overrides["model"] = model
+        if no_cartpole:
+            overrides["cartpole_model"] = None
+        elif cartpole_model is not None:
+            if not (cartpole_model / "config.json").is_file():
+                bad_argument(f"{str(cartpole_model)!r} is no checkpoint folder (no config.json in it)", "--cartpole-model")
+            overrides["cartpole_model"] = cartpole_model
         if no_recordings:
             overrides["recordings"] = None
         elif recordings is not None:

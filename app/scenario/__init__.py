@@ -13,11 +13,38 @@ in s; g in m/s², m in kg, l in m. Observations are ``(cos θ, sin θ, θ̇)``.
   excitation from the same start), what a perfect identification could achieve: the two
   returns side by side are the cost of identifying.
 
+The cart-pole's counterparts (:func:`run_cartpole_identify`, :func:`run_cartpole_mpc`,
+:func:`run_cartpole_reference`) live in the ``cartpole_*`` modules beside them: the same
+experiments on Gymnasium's cart-pole (x in m, θ in rad, the force in N; 0.02 s steps).
+
 What they share lives in :mod:`app.scenario.common` (constants, the simulator protocol, the
 training range, angle and observation conversions) and :mod:`app.scenario.closed_loop` (the
 episode's length and horizon, the simulator as the closed loop's system, the success rule).
 """
 
+from app.scenario.cartpole_closed_loop import (
+    CARTPOLE_EXCITATION_STEPS,
+    CARTPOLE_MPC_HORIZON,
+    CARTPOLE_MPC_STEPS,
+    CARTPOLE_SUCCESS_RULE,
+)
+from app.scenario.cartpole_common import (
+    CARTPOLE_NOMINAL,
+    CARTPOLE_PARAMS,
+    CARTPOLE_TRAINING_RANGE,
+    CARTPOLE_UNITS,
+    CartPoleSim,
+    cartpole_in_training_range,
+    pole_frequency,
+)
+from app.scenario.cartpole_identify import CartPoleIdentifyResult, cartpole_excitation, run_cartpole_identify
+from app.scenario.cartpole_reference import REFERENCE_LABELS, REFERENCES, CartPoleReferenceResult, run_cartpole_reference
+from app.scenario.cartpole_swing_up import (
+    CartPoleMPCProgress,
+    CartPoleMPCResult,
+    cartpole_controller,
+    run_cartpole_mpc,
+)
 from app.scenario.closed_loop import MPC_HORIZON, MPC_STEPS, SUCCESS_RULE, swing_up_success
 from app.scenario.common import (
     HORIZON,
@@ -35,6 +62,11 @@ from app.scenario.reference import ReferenceResult, run_reference
 from app.scenario.swing_up import MPCProgress, MPCResult, run_mpc, swing_up_controller
 
 __all__ = [
+    "CARTPOLE_EXCITATION_STEPS", "CARTPOLE_MPC_HORIZON", "CARTPOLE_MPC_STEPS", "CARTPOLE_NOMINAL", "CARTPOLE_PARAMS",
+    "CARTPOLE_SUCCESS_RULE", "CARTPOLE_TRAINING_RANGE", "CARTPOLE_UNITS", "REFERENCES", "REFERENCE_LABELS",
+    "CartPoleIdentifyResult", "CartPoleMPCProgress", "CartPoleMPCResult", "CartPoleReferenceResult", "CartPoleSim",
+    "cartpole_controller", "cartpole_excitation", "cartpole_in_training_range", "pole_frequency",
+    "run_cartpole_identify", "run_cartpole_mpc", "run_cartpole_reference",
     "HORIZON", "MPC_HORIZON", "MPC_STEPS", "NOMINAL", "SOLVERS", "SUCCESS_RULE", "TRAINING_RANGE", "WINDOW",
     "IdentifyResult", "MPCProgress", "MPCResult", "PendulumSim", "ReferenceResult", "excitation",
     "in_training_range", "observe", "run_identify", "run_mpc", "run_reference", "simulate", "swing_up_controller",

@@ -10,7 +10,10 @@ screen testable without a browser.
 - :mod:`app.views.labels`: the reference's label, the parameters a result ran with;
 - :mod:`app.views.identify` and :mod:`app.views.identify_text`: the identification's plots
   and words;
-- :mod:`app.views.swing_up` and :mod:`app.views.swing_up_text`: the swing-up's plots and words.
+- :mod:`app.views.swing_up` and :mod:`app.views.swing_up_text`: the swing-up's plots and words;
+- the cart-pole's (imported by their module names, not re-exported here):
+  :mod:`app.views.cartpole_identify`, :mod:`app.views.cartpole_swing_up`,
+  :mod:`app.views.cartpole_text` and :mod:`app.views.cartpole_geometry`.
 """
 
 from app.views.geometry import GHOST_STEPS, rod_wxyz, tips

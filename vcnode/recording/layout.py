@@ -96,6 +96,21 @@ same either way and the stored values are the true (re, im). Plans are curves ag
 steps ahead and a 2D view would draw them upside down, so they live in a z-up 3D frame
 (x = steps ahead, y = 0, z = θ in rad or τ in N·m) instead.
 
+Cart-pole recordings (the explorer's cart-pole tab: :mod:`vcnode.recording.cartpole`) are
+files of their own with the same timelines, layout and blueprint
+(:mod:`vcnode.recording.cartpole_blueprint`); they reuse the paths above where the meaning is
+the same (``/run/*``, ``/plots/theta/*`` for the pole's θ from upright in rad, ``/identify/*``,
+``/eigenvalues/*``, ``/plots/mpc/theta_up``, ``/plots/mpc/cost*``, ``/mpc/*``, ``/world/mpc/plan``
+for the pole tip's planned path) and add: ``/world/cartpole/track`` (Boxes3D, static: the ±2.4 m
+rail), ``/world/cartpole/{true,predicted}`` and ``/world/mpc/cartpole`` (Transform3D: the cart at
+x; child ``cart`` a Boxes3D, child ``pole`` a Transform3D at the hinge turning by θ about +y
+with its ``rod`` capsule of length 2 l), ``/world/mpc/reference`` (the true-dynamics reference's
+cart-pole), ``/plots/x/<role>`` (the cart's x in m, roles as ``/plots/theta``),
+``/plots/force/{window,future}`` (N), ``/plots/mpc/x``, ``/plots/mpc/force``,
+``/plots/mpc/reference/{x,force}``, ``/eigenvalues/reference_upright`` (exp(±ω₀ dt)) and
+``/mpc/plan/x`` (the planned x against the stages ahead). ``/run/params`` holds g, m_cart,
+m_pole, l.
+
 Evaluation recordings (``vcnode-app evaluate control|identify --rrd FILE``) use only the
 ``/eval`` paths. Control: ``<ctrl>`` is a controller (``vcnode``, ``ilqr``, ``energy_lqr``),
 ``<start>`` a start set (``gym``, ``down``), ``<i>`` the instance index; each episode sits at
@@ -181,6 +196,27 @@ MPC_PLAN_THETA = "/mpc/plan/theta"
 MPC_PLAN_TORQUE = "/mpc/plan/torque"
 MPC_SUMMARY = "/mpc/summary"
 MPC_OUTCOME = "/mpc/outcome"
+
+
+# -- cart-pole recordings (vcnode.recording.cartpole) -----------------------------------------
+CARTPOLE_TRACK = "/world/cartpole/track"
+CARTPOLE_TRUE = "/world/cartpole/true"
+CARTPOLE_PREDICTED = "/world/cartpole/predicted"
+MPC_CARTPOLE = "/world/mpc/cartpole"
+MPC_REFERENCE_CARTPOLE = "/world/mpc/reference"
+#: children of each cart-pole entity: the cart's box and the pole's frame (with ``ROD`` below it)
+CART = "cart"
+POLE = "pole"
+X = "/plots/x"
+FORCE = "/plots/force"
+EIG_REFERENCE_UPRIGHT = "/eigenvalues/reference_upright"
+MPC_X = "/plots/mpc/x"
+MPC_FORCE = "/plots/mpc/force"
+MPC_REFERENCE_X = "/plots/mpc/reference/x"
+MPC_REFERENCE_FORCE = "/plots/mpc/reference/force"
+MPC_PLAN_X = "/mpc/plan/x"
+#: parameters every cart-pole recording's run info holds
+CARTPOLE_PARAMS = ("g", "m_cart", "m_pole", "l")
 
 
 def series(quantity: str, role: str) -> str:

@@ -29,8 +29,9 @@ import subprocess
 import tempfile
 import threading
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import rerun as rr
@@ -93,17 +94,47 @@ def _markdown(app_id: str, recording_id: str, run_info: Mapping[str, object]) ->
     return "\n".join(lines)
 
 
-def _scalar_values(run_info: Mapping[str, object]) -> dict[str, object]:
+def _scalar_values(run_info: Mapping[str, object], required: Sequence[str] = REQUIRED_PARAMS) -> dict[str, object]:
     """The entries of ``run_info`` Rerun can store as one value each (numbers, bools, strings);
-    g, m, l always as floats (Rerun keeps one type per value name across entities)."""
+    the ``required`` parameters (g, m, l) always as floats (Rerun keeps one type per value name
+    across entities)."""
     values = {str(k): v for k, v in run_info.items() if isinstance(v, (bool, int, float, str)) and k != "card"}
-    values.update({name: float(run_info[name]) for name in REQUIRED_PARAMS})
+    values.update({name: float(run_info[name]) for name in required})
     return values
+
+
+@dataclass(frozen=True)
+class RecordingFamily:
+    """What differs between the recordings of two system families (the pendulum's,
+    :data:`PENDULUM`, and the cart-pole's, :data:`vcnode.recording.cartpole.CARTPOLE`): the
+    parameters ``run_info`` must hold, the blueprint (``blueprint(timeline)``), the static
+    setup, and how one identify run (``log_identify(rec, result, t0, frames)``, which covers
+    ``identify_steps(result)`` steps) and one closed loop (``log_mpc(rec, result, m0)``) are logged."""
+
+    required: tuple[str, ...]
+    blueprint: Callable[[str], rrb.Blueprint]
+    setup: Callable[[rr.RecordingStream], None]
+    log_identify: Callable[..., None]
+    log_mpc: Callable[..., None]
+    identify_steps: Callable[[object], int]
+
+
+def _pendulum_blueprint(timeline: str) -> rrb.Blueprint:
+    return build_blueprint(timeline)
+
+
+#: the pendulum's recordings (the default of :func:`open_recording` and :class:`SessionRecording`)
+PENDULUM = RecordingFamily(
+    required=REQUIRED_PARAMS, blueprint=_pendulum_blueprint, setup=log_scene_setup,
+    log_identify=lambda rec, result, t0, frames=None: log_identify_run(rec, result, t0=t0, frames=frames),
+    log_mpc=lambda rec, result, m0: log_mpc_run(rec, result, m0=m0),
+    identify_steps=lambda result: len(result.window_state) + 1 + len(result.truth_state))
 
 
 def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object],
                    recording_id: str | None = None, *, timeline: str = L.STEP,
-                   eigenvalues: Sequence[complex] | None = None) -> rr.RecordingStream:
+                   eigenvalues: Sequence[complex] | None = None,
+                   family: RecordingFamily | None = None) -> rr.RecordingStream:
     """Start a recording that streams into ``path`` (a new or overwritten ``.rrd`` file).
 
     ``run_info`` must hold ``g`` (m/s²), ``m`` (kg) and ``l`` (m); anything else (seed,
@@ -112,21 +143,26 @@ def open_recording(path: str | Path, app_id: str, run_info: Mapping[str, object]
     recording's properties. The default blueprint goes into the file, opening on ``timeline``
     (``step``: the identification; ``mpc_step``: the swing-up's tab) with the eigenvalue view
     zoomed to ``eigenvalues`` (the λ to keep in view; default: near λ = 1). Raises
-    :class:`RecordingError` for a bad path or missing/non-finite parameters.
+    :class:`RecordingError` for a bad path or missing/non-finite parameters. ``family``
+    (default :data:`PENDULUM`): another family's parameters, blueprint and static setup
+    (``eigenvalues`` is the pendulum's only).
     """
     path = check_output_path(path)
-    for name in REQUIRED_PARAMS:
+    family = family or PENDULUM
+    for name in family.required:
         value = run_info.get(name)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise RecordingError(f"run_info needs a finite number {name!r} (g in m/s², m in kg, l in m), got {value!r}")
+            raise RecordingError(f"run_info needs a finite number {name!r} (the parameters "
+                                 f"{', '.join(family.required)}), got {value!r}")
     recording_id = recording_id or uuid.uuid4().hex
-    blueprint = build_blueprint(timeline, eigenvalues=eigenvalues)
+    blueprint = build_blueprint(timeline, eigenvalues=eigenvalues) if family is PENDULUM else family.blueprint(timeline)
     with _RERUN:
-        return _open_stream(path, app_id, run_info, recording_id, blueprint)
+        return _open_stream(path, app_id, run_info, recording_id, blueprint, family)
 
 
 def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], recording_id: str,
-                 blueprint: rrb.Blueprint) -> rr.RecordingStream:
+                 blueprint: rrb.Blueprint, family: RecordingFamily | None = None) -> rr.RecordingStream:
+    family = family or PENDULUM
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     rec.set_log_tick_enabled(False)
     rec.set_log_time_enabled(False)
@@ -139,13 +175,13 @@ def _open_stream(path: Path, app_id: str, run_info: Mapping[str, object], record
     # reading the file never holds a blueprint whose timeline it has not seen
     log_timelines(rec)
     rec.flush(timeout_sec=0.0)
-    values = _scalar_values(run_info)
+    values = _scalar_values(run_info, family.required)
     rec.send_recording_name(str(run_info.get("name", path.stem)))
     rec.send_property("run", rr.AnyValues(**values))
     rec.log(L.RUN_PARAMS, rr.AnyValues(**values), static=True)
     rec.log(L.RUN_INFO, rr.TextDocument(_markdown(app_id, recording_id, run_info), media_type=rr.MediaType.MARKDOWN),
             static=True)
-    log_scene_setup(rec)
+    family.setup(rec)
     return rec
 
 
@@ -297,7 +333,9 @@ class SessionRecording:
     request racing a shutdown cannot fail.
     """
 
-    def __init__(self, path: str | Path, app_id: str, run_info: Mapping[str, object]) -> None:
+    def __init__(self, path: str | Path, app_id: str, run_info: Mapping[str, object],
+                 family: RecordingFamily | None = None) -> None:
+        self.family = family or PENDULUM
         self.path = check_output_path(path)
         self.marker = open_marker(self.path)
         try:
@@ -305,7 +343,7 @@ class SessionRecording:
         except OSError as exc:
             raise RecordingError(f"cannot write {str(self.marker)!r}: {exc}") from exc
         try:
-            self.rec: rr.RecordingStream | None = open_recording(self.path, app_id, run_info)
+            self.rec: rr.RecordingStream | None = open_recording(self.path, app_id, run_info, family=self.family)
         except BaseException:
             self.marker.unlink(missing_ok=True)
             raise
@@ -315,23 +353,23 @@ class SessionRecording:
         self.closed = False
 
     def log_identify(self, result, frames=None) -> int | None:
-        """Log a :class:`app.scenario.IdentifyResult`; returns its ``t0`` (None if closed)."""
+        """Log a :class:`app.scenario.IdentifyResult` (or the family's); returns its ``t0`` (None if closed)."""
         with self._lock, _RERUN:
             if self.closed:
                 return None
             t0 = self._next_step
-            log_identify_run(self.rec, result, t0=t0, frames=frames)
+            self.family.log_identify(self.rec, result, t0, frames)
             self.rec.flush(timeout_sec=0.0)  # on its way to the file now, not at the next batch
-            self._next_step = _next_start(t0, len(result.window_state) + 1 + len(result.truth_state))
+            self._next_step = _next_start(t0, self.family.identify_steps(result))
             return t0
 
     def log_mpc(self, result) -> int | None:
-        """Log a :class:`app.scenario.MPCResult`; returns its ``m0`` (None if closed)."""
+        """Log a :class:`app.scenario.MPCResult` (or the family's); returns its ``m0`` (None if closed)."""
         with self._lock, _RERUN:
             if self.closed:
                 return None
             m0 = self._next_mpc_step
-            log_mpc_run(self.rec, result, m0=m0)
+            self.family.log_mpc(self.rec, result, m0)
             self.rec.flush(timeout_sec=0.0)
             self._next_mpc_step = _next_start(m0, len(result.states))
             return m0
