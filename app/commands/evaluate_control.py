@@ -35,7 +35,7 @@ def control(
     starts: Optional[str] = typer.Option(None, help="Start sets, comma-separated: gym, down (pendulum, the "
                                          "default both); swingup, balance (cart-pole)."),
     horizon: Optional[str] = typer.Option(None, metavar="INT", help="Cart-pole only: the latent MPC's horizon "
-                                          "in steps (default 50; the pendulum's is 24)."),
+                                          "in planning stages of 0.04 s (default 25: 1 s; the pendulum's is 24 steps)."),
     excitation: str = typer.Option("pump", help="The first 30 steps' model-free excitation: pump (energy pumping) "
                                                 "or perlin (seeded open-loop Perlin torques)."),
     workers: str = typer.Option("2", metavar="INT", help="Worker processes."),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.scenario.cartpole_common import CartPoleSim
+from app.scenario.model_read import step_one
 from vcnode.mpc.cartpole.excitation import CartPoleExcitation
 from vcnode.mpc.cartpole.success import CartPoleScore, score_episodes
 from vcnode.mpc.cartpole.task import swingup_cost
@@ -14,8 +15,8 @@ from vcnode.systems.cartpole import CartPole
 
 #: closed-loop steps of a swing-up episode (CartPole-v1's length), 0.02 s each
 CARTPOLE_MPC_STEPS = 500
-#: planning stages of the latent MPC (the task's stages are 2 control steps: 2 s ahead)
-CARTPOLE_MPC_HORIZON = 50
+#: planning stages of the latent MPC (the task's stages are 2 control steps: 1 s ahead, as the evaluation)
+CARTPOLE_MPC_HORIZON = 25
 #: steps of the excitation before the controller acts (the window it identifies from)
 CARTPOLE_EXCITATION_STEPS = 30
 #: the start of every swing-up: the cart at the centre, the pole hanging down at rest
@@ -36,15 +37,7 @@ class CartPoleSimSystem(CartPole):
         self.forces: list[float] = []
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
-        if len(state) != 1:
-            raise ValueError(f"a single simulator steps one instance, got {len(state)}")
-        if self._sim is None:
-            new = np.asarray(super().step(state, action, params)[0], dtype=np.float64)
-        else:
-            g, m_cart, m_pole, l = (float(v) for v in params[0])  # noqa: E741
-            self._sim.set_params(g, m_cart, m_pole, l)
-            self._sim.reset(np.asarray(state[0], dtype=np.float64))
-            new = np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)
+        new = step_one(self._sim, super().step, state, action, params)
         self.states.append(new.copy())
         self.forces.append(float(action[0, 0]))
         return new[None]

@@ -21,7 +21,7 @@ state before each step, the share off the track and the time until held for good
 JSON keys (``evaluate_cartpole(...)`` returns this dict):
 
 - ``model``, ``system``, ``instances``, ``seed``, ``steps`` (500), ``excitation_steps`` (30),
-  ``horizon`` (the latent MPC's), ``workers``, ``wall_time_s``
+  ``horizon`` (the latent MPC's, in planning stages of 0.04 s), ``workers``, ``wall_time_s``
 - ``params``: per parameter ``{"mean", "min", "max"}``
 - ``results``: ``{start: {controller: metrics}}``, ``metrics`` = ``success_swingup``,
   ``success_balance`` (fractions), ``cost_mean``, ``cost_std``, ``left_track`` (fraction),
@@ -74,8 +74,9 @@ class CartPoleEvalConfig:
     system: str = "cartpole"
     steps: int = 500
     excitation_steps: int = 30
-    #: the latent MPC's horizon in steps of 0.02 s
-    horizon: int = 50
+    #: the latent MPC's horizon in planning stages, each the task's stage_steps (2) control steps:
+    #: 25 stages look 1 s ahead (chosen on development instances, docs/experiments/2026-12-22-cartpole.md)
+    horizon: int = 25
     controllers: tuple[str, ...] = CONTROLLERS
     starts: tuple[str, ...] = tuple(STARTS)
     workers: int = 2

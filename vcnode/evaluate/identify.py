@@ -79,6 +79,7 @@ FEATURES = {
     "pendulum": ["cos_theta", "sin_theta", "theta_dot"],
     "mujoco-pendulum": ["cos_theta", "sin_theta", "theta_dot"],
     "cartpole": ["x", "x_dot", "cos_theta", "sin_theta", "theta_dot"],
+    "mujoco-cartpole": ["x", "x_dot", "cos_theta", "sin_theta", "theta_dot"],
     "spiral": ["x1", "x2"],
 }
 #: systems with the same observations and dynamics (mujoco-pendulum's default mode is Pendulum-v1)
