@@ -19,17 +19,24 @@ from typing import Any
 
 import viser
 
+from app import tab_controls
 from app.cartpole_scene import CartPoleScene
 from app.cartpole_session import CartPoleParams, CartPoleSession, identify_key
 from app.cartpole_stream import CartPoleStream
-from app.limits import CARTPOLE_LIMITS, CARTPOLE_TRAINING_LIMITS, MAX_SAMPLES, MAX_SEED
-from app.scenario import CARTPOLE_UNITS, SOLVERS, CartPoleIdentifyResult
+from app.limits import CARTPOLE_LIMITS, CARTPOLE_TRAINING_LIMITS
+from app.replay import replay_identification
+from app.scenario import CARTPOLE_UNITS, CartPoleIdentifyResult
 from app.views import cartpole_identify as V
 from app.views.cartpole_text import cartpole_identify_markdown, cartpole_ood_markdown, cartpole_ran_with
 
 #: the sliders: parameter -> (label, step); labels differ from the pendulum's so each names one control
 SLIDERS = {"g": ("gravity g (m/s²)", 0.1), "m_cart": ("cart mass m_cart (kg)", 0.01),
            "m_pole": ("pole mass m_pole (kg)", 0.005), "l": ("pole half-length l (m)", 0.01)}
+
+#: the identification's controls' labels (:func:`app.tab_controls.add_identify_controls`)
+IDENTIFY_LABELS = {"seed": "cart-pole seed", "new_excitation": "New cart-pole excitation", "solver": "cart-pole solver",
+                   "samples": "cart-pole posterior samples K", "identify_button": "Identify the cart-pole",
+                   "play_button": "Play the cart-pole's motion"}
 
 STEP_EIGEN = """The identified discrete-time matrix A has eigenvalues λ; at dt = 0.02 s the cart-pole's
 modes sit close to λ = 1. Green: the true pole about hanging down, exp(±iω₀dt) (it swings at ω₀);
@@ -78,28 +85,13 @@ class CartPoleView:
         p = self.session.params
         with gui.add_folder("1 · The cart-pole", order=order + 0.1, visible=False) as folder:
             self.folders.append(folder)
-            self.sliders: dict[str, viser.GuiSliderHandle] = {}
-            for name, (label, step) in SLIDERS.items():
-                lo, hi = CARTPOLE_LIMITS[name]
-                tlo, thi = CARTPOLE_TRAINING_LIMITS[name]
-                unit = CARTPOLE_UNITS[name]
-                self.sliders[name] = gui.add_slider(
-                    label, min=lo, max=hi, step=step, initial_value=float(getattr(p, name)),
-                    marks=((tlo, f"{tlo:g}"), (thi, f"{thi:g}")),
-                    hint=f"trained on {tlo:g}–{thi:g} {unit}; beyond is out of distribution")
+            self.sliders: dict[str, viser.GuiSliderHandle] = tab_controls.add_sliders(
+                gui, p, {name: (label, CARTPOLE_UNITS[name], step) for name, (label, step) in SLIDERS.items()},
+                CARTPOLE_LIMITS, CARTPOLE_TRAINING_LIMITS)
             self.ood = gui.add_markdown("")
         with gui.add_folder("2 · Excite the cart-pole, identify, predict", order=order + 0.2, visible=False) as folder:
             self.folders.append(folder)
-            self.seed = gui.add_number("cart-pole seed", initial_value=p.seed, min=0, max=MAX_SEED, step=1)
-            self.new_excitation = gui.add_button("New cart-pole excitation", icon=viser.Icon.WAVE_SINE,
-                                                 hint="next seed: new start state and forces")
-            self.solver = gui.add_dropdown("cart-pole solver", SOLVERS, initial_value=p.solver)
-            self.samples = gui.add_slider("cart-pole posterior samples K", min=0, max=MAX_SAMPLES, step=1,
-                                          initial_value=p.samples)
-            self.identify_button = gui.add_button("Identify the cart-pole", icon=viser.Icon.SEARCH)
-            self.play_button = gui.add_button("Play the cart-pole's motion", icon=viser.Icon.PLAYER_PLAY,
-                                              hint="replay window and prediction in real time")
-            self.timing = gui.add_markdown("")
+            tab_controls.add_identify_controls(self, gui, p, IDENTIFY_LABELS, "forces")
         with gui.add_folder("3 · Swing the cart-pole up with MPC", order=order + 0.3, visible=False) as folder:
             self.folders.append(folder)
             self.mpc.build_controls(gui)
@@ -143,7 +135,7 @@ class CartPoleView:
 
     def _wire(self) -> None:
         for name, handle in self._controls().items():
-            handle.on_update(self._callback(name, handle))
+            handle.on_update(tab_controls.control_callback(self.changed, name, handle))
         self.new_excitation.on_click(lambda _e: self.next_seed())
         self.identify_button.on_click(lambda _e: self.request_identify(from_button=True))
         self.play_button.on_click(lambda _e: self.play_identify())
@@ -159,24 +151,9 @@ class CartPoleView:
             self.scene.frame()
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _callback(self, name: str, handle: Any):
-        def callback(event: Any) -> None:
-            if getattr(event, "client", None) is None:  # the server wrote the value
-                return
-            self.changed(**{name: handle.value})
-        return callback
-
     def changed(self, identify: bool = True, **changes: Any) -> None:
         """Change some controls (checked against the API's limits) and identify again."""
-        try:
-            self.session.update(**changes)
-        except (ValueError, TypeError) as exc:  # outside the limits: keep the session, put the control back
-            self.show_controls(self.session.params)
-            self.say(f"**⚠ refused:** {exc}")
-            return
-        self.mpc.mark_stale()
-        if identify:
-            self.request_identify()
+        tab_controls.change(self, self.show_controls, identify, changes, refused=(ValueError, TypeError))
 
     def show_controls(self, p: CartPoleParams) -> None:
         """Set every control to the session's parameters ``p`` (no callback reacts)."""
@@ -185,23 +162,11 @@ class CartPoleView:
         self.seed.value, self.solver.value, self.samples.value = p.seed, p.solver, p.samples
 
     def next_seed(self) -> None:
-        seed = int(self.session.params.seed) + 1
-        try:
-            self.session.update(seed=seed)
-        except ValueError as exc:
-            self.say(f"**⚠ refused:** {exc}")
-            return
-        self.seed.value = seed
-        self.toast("New excitation", f"seed {seed}: new start state and forces")
-        self.mpc.mark_stale()
-        self.request_identify()
+        tab_controls.next_seed(self, "forces")
 
     def reset(self) -> None:
         """Back to the nominal cart-pole (Gymnasium's CartPole-v1), seed 0."""
-        self.show_controls(self.session.reset())
-        self.toast("Reset", "nominal cart-pole (CartPole-v1), seed 0")
-        self.mpc.mark_stale()
-        self.request_identify()
+        tab_controls.reset(self, self.show_controls, "nominal cart-pole (CartPole-v1), seed 0")
 
     def request_identify(self, from_button: bool = False) -> None:
         """Recompute the identification with the current parameters (coalesced)."""
@@ -277,19 +242,7 @@ class CartPoleView:
         self.playback.start(self._play, result)
 
     def _play(self, r: CartPoleIdentifyResult) -> None:
-        window = len(r.window_state)
-        steps = window + 1 + len(r.truth_state)
-
-        def frame(k: int) -> None:
-            with self.view_lock, self.client.atomic():
-                self.scene.show_replay_pose(r, k)
-                phase = "window (observed)" if k < window else "prediction vs truth"
-                self.playback_text.content = f"▶ **step {k + 1} / {steps}** · t = {(k - window) * r.dt:+.2f} s · {phase}"
-
-        self.playback.paced(steps, r.dt, frame)
-        with self.view_lock:
-            self.scene.show_identify(r)
-            self.playback_text.content = ""
+        replay_identification(self, r, len(r.window_state) + 1 + len(r.truth_state))
 
     def close(self) -> None:
         self.session.close()

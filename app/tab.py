@@ -2,7 +2,7 @@
 
 In the control panel: the system selector (pendulum | cart-pole, :mod:`app.system_switch`;
 the cart-pole's view is :mod:`app.cartpole_tab`), the lecture folder (presets, the step-through with next/back, the
-layout and presentation-scale toggles, reset camera), sliders for g, m, l (training range
+layout and presentation-scale toggles, reset camera: :mod:`app.tab_lecture`), sliders for g, m, l (training range
 0.4–1.6 × nominal marked, 0.2–2 × allowed and flagged "out of distribution"), the seed,
 solver and posterior samples, and the buttons. Three plot panels (:mod:`app.layout`): the
 window and the prediction on one time axis with the torques below, the eigenvalues near
@@ -12,7 +12,8 @@ scene (:mod:`app.scene`) shows the pendulum, ghosts of the predicted motion and 
 Nothing waits silently: every control change asks for a new identification (coalesced, see
 :mod:`app.session`); every button answers with a notification. A value the tab sends is
 checked against the API's limits (:mod:`app.limits`) first: a refused one leaves the session
-unchanged, puts the control back and says why in the status line. Writes to a tab's GUI and
+unchanged, puts the control back and says why in the status line (:mod:`app.tab_controls`, as
+the cart-pole's; the replay of an identification is :mod:`app.replay`'s). Writes to a tab's GUI and
 scene happen under :attr:`ExplorerTab.view_lock`, so the computing thread and the playback
 thread never interleave; the callbacks are registered only once the GUI and the scene exist.
 """
@@ -20,20 +21,21 @@ thread never interleave; the callbacks are registered only once the GUI and the 
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
 from typing import Any
 
 import viser
 
-from app import layout, presets, views, walkthrough
+from app import layout, tab_controls, tab_lecture, views
 from app import plot_style as S
-from app.limits import MAX_SAMPLES, MAX_SEED, PARAM_LIMITS, TRAINING_LIMITS
+from app.limits import PARAM_LIMITS, TRAINING_LIMITS
 from app.mpc_stream import MPCStream
 from app.playback import Playback
-from app.scenario import SOLVERS, IdentifyResult
+from app.replay import replay_identification
+from app.scenario import IdentifyResult
 from app.scene import PendulumScene
 from app.session import ExplorerParams, Session
 from app.system_switch import SystemSwitch
+from app.tab_lecture import NEXT
 
 INTRO = """**Few-shot system identification.** A pendulum is driven by random torques for 30 steps
 (1.5 s). From those 30 observations alone the model infers a *linear* system in a learned
@@ -44,8 +46,12 @@ decays; the angle of λ is how far the mode turns per step, so ω = |arg λ|/dt.
 small-angle pendulum, exp(±iω₀dt) with ω₀ = √(3g/2l). Ringed: λ*, the oscillating mode that
 moves the rod most in the window."""
 
-#: the step-through's buttons
-BACK, NEXT = "◀ back", "next ▶"
+#: the sliders: (parameter, unit, step)
+SLIDERS = (("g", "m/s²", 0.1), ("m", "kg", 0.01), ("l", "m", 0.01))
+#: the identification's controls' labels (:func:`app.tab_controls.add_identify_controls`)
+IDENTIFY_LABELS = {"seed": "seed", "new_excitation": "New excitation", "solver": "solver",
+                   "samples": "posterior samples K", "identify_button": "Identify", "play_button": "Play the motion"}
+
 
 
 def _identify_key(p: ExplorerParams | IdentifyResult) -> tuple:
@@ -88,39 +94,15 @@ class ExplorerTab:
         self.style = gui.add_html(S.stylesheet(self.scale))
         self.intro = gui.add_markdown(INTRO)
         self.switch.build(gui)
-        with gui.add_folder("Lecture"):
-            self.preset_buttons = gui.add_button_group("preset", presets.NAMES)
-            self.notice = gui.add_markdown("Pick a preset: each sets the sliders and says what to notice.")
-            self.stage_buttons = gui.add_button_group("step through (B / N)", (BACK, NEXT))
-            self.stage_text = gui.add_markdown("Step through a lecture with **next ▶**: excite → identify → "
-                                               "predict → control.")
-            self.lecture_toggle = gui.add_checkbox("lecture layout (L)", initial_value=self.lecture,
-                                                   hint="large plots side by side; off: one narrow column")
-            self.scale_toggle = gui.add_checkbox("presentation scale (P)", initial_value=self.scale > 1.0,
-                                                 hint="fonts ≥ 16 px and thick lines, for a projector")
-            self.camera_button = gui.add_button("Reset camera (C)", icon=viser.Icon.CAMERA)
+        tab_lecture.build_folder(self, gui)
         self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="nominal pendulum, seed 0")
         with gui.add_folder("1 · The pendulum") as pendulum_folder:
-            self.sliders: dict[str, viser.GuiSliderHandle] = {}
-            for name, unit, step in (("g", "m/s²", 0.1), ("m", "kg", 0.01), ("l", "m", 0.01)):
-                lo, hi = PARAM_LIMITS[name]
-                tlo, thi = TRAINING_LIMITS[name]
-                self.sliders[name] = gui.add_slider(
-                    f"{name} ({unit})", min=lo, max=hi, step=step, initial_value=float(getattr(p, name)),
-                    marks=((tlo, f"{tlo:g}"), (thi, f"{thi:g}")),
-                    hint=f"trained on {tlo:g}–{thi:g} {unit}; beyond is out of distribution")
+            self.sliders: dict[str, viser.GuiSliderHandle] = tab_controls.add_sliders(
+                gui, p, {name: (f"{name} ({unit})", unit, step) for name, unit, step in SLIDERS},
+                PARAM_LIMITS, TRAINING_LIMITS)
             self.ood = gui.add_markdown("")
         with gui.add_folder("2 · Excite, identify, predict") as identify_folder:
-            self.seed = gui.add_number("seed", initial_value=p.seed, min=0, max=MAX_SEED, step=1)
-            self.new_excitation = gui.add_button("New excitation", icon=viser.Icon.WAVE_SINE,
-                                                 hint="next seed: new start state and torques")
-            self.solver = gui.add_dropdown("solver", SOLVERS, initial_value=p.solver)
-            self.samples = gui.add_slider("posterior samples K", min=0, max=MAX_SAMPLES, step=1,
-                                          initial_value=p.samples)
-            self.identify_button = gui.add_button("Identify", icon=viser.Icon.SEARCH)
-            self.play_button = gui.add_button("Play the motion", icon=viser.Icon.PLAYER_PLAY,
-                                              hint="replay window and prediction in real time")
-            self.timing = gui.add_markdown("")
+            tab_controls.add_identify_controls(self, gui, p, IDENTIFY_LABELS, "torques")
         with gui.add_folder("3 · Swing up with MPC") as mpc_folder:
             self.mpc.build_controls(gui, p)
         #: the pendulum's folders, and with the lecture's presets and step-through what hides for the cart-pole
@@ -174,7 +156,7 @@ class ExplorerTab:
     def _wire_callbacks(self) -> None:
         controls = self._controls()
         for name, handle in controls.items():
-            handle.on_update(self._control_callback(name, handle, identify=name != "excitation"))
+            handle.on_update(tab_controls.control_callback(self._changed, name, handle, identify=name != "excitation"))
         # a value the tab sent while its GUI was being built reached the control but no callback
         p = self.session.params
         early = {name: handle.value for name, handle in controls.items() if handle.value != getattr(p, name)}
@@ -221,23 +203,8 @@ class ExplorerTab:
             self.status.content = text
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _control_callback(self, name: str, handle: Any, identify: bool) -> Callable[[Any], None]:
-        def callback(event: Any) -> None:
-            if getattr(event, "client", None) is None:  # the server wrote the value (reset, next seed)
-                return
-            self._changed(identify, **{name: handle.value})
-        return callback
-
     def _changed(self, identify: bool = True, **changes: Any) -> None:
-        try:
-            self.session.update(**changes)
-        except ValueError as exc:  # outside the API's limits: keep the session, put the control back
-            self._show_controls(self.session.params)
-            self.say(f"**⚠ refused:** {exc}")
-            return
-        self.mpc.mark_stale()
-        if identify:
-            self.request_identify()
+        tab_controls.change(self, self._show_controls, identify, changes)
 
     def _show_controls(self, p: ExplorerParams) -> None:
         """Set every control to the session's parameters ``p`` (no callback reacts)."""
@@ -249,65 +216,20 @@ class ExplorerTab:
         self.mpc.excitation.value = p.excitation
 
     def _next_seed(self) -> None:
-        seed = int(self.session.params.seed) + 1
-        try:
-            self.session.update(seed=seed)
-        except ValueError as exc:  # past the largest seed
-            self.say(f"**⚠ refused:** {exc}")
-            return
-        self.seed.value = seed
-        self.toast("New excitation", f"seed {seed}: new start state and torques")
-        self.mpc.mark_stale()
-        self.request_identify()
+        tab_controls.next_seed(self, "torques")
 
     def _reset(self) -> None:
         if self.switch.reset():  # the cart-pole is shown: it resets
             return
-        self._show_controls(self.session.reset())
-        self.toast("Reset", "nominal pendulum, seed 0")
-        self.mpc.mark_stale()
-        self.request_identify()
+        tab_controls.reset(self, self._show_controls, "nominal pendulum, seed 0")
 
     def apply_preset(self, name: str) -> None:
         """Set the sliders to the preset ``name``, say what to notice, identify."""
-        if not self.switch.pendulum:
-            self.say("the presets are the pendulum's: pick the pendulum first")
-            return
-        try:
-            if name == "unknown planet":
-                self._planet_draws += 1
-            chosen = presets.preset(name, draw=self._planet_draws)
-            p = self.session.update(g=chosen.g, m=chosen.m, l=chosen.l, seed=chosen.seed)
-        except ValueError as exc:
-            self.say(f"**⚠ refused:** {exc}")
-            return
-        self._show_controls(p)
-        with self.view_lock:
-            self.notice.content = f"**{chosen.name}** ({views.ran_with(p.g, p.m, p.l, p.seed)}): {chosen.notice}"
-        self.toast(f"Preset: {chosen.name}", chosen.notice)
-        self.mpc.mark_stale()
-        self.request_identify()
+        tab_lecture.apply_preset(self, name)
 
     def go_to_stage(self, index: int) -> None:
         """Enter stage ``index`` of the step-through (clamped): say what to notice, do its action."""
-        if not self.switch.pendulum:
-            self.say("the step-through is the pendulum's: pick the pendulum first")
-            return
-        stage_index = walkthrough.clamp(index)
-        stage = walkthrough.STAGES[stage_index]
-        self.stage = stage_index
-        with self.view_lock:
-            self.stage_text.content = walkthrough.stage_markdown(stage_index)
-        self.session.note_view(stage=stage.name)
-        self.toast(f"Stage {stage_index + 1} / {len(walkthrough.STAGES)}: {stage.name}", stage.notice)
-        if stage.action == "play_window":
-            self.play_identify(window_only=True)
-        elif stage.action == "identify":
-            self.request_identify(from_button=True)
-        elif stage.action == "play_prediction":
-            self.play_identify()
-        else:
-            self.mpc.request()
+        tab_lecture.go_to_stage(self, index)
 
     def set_lecture(self, lecture: bool) -> None:
         """Switch between the lecture and the compact layout."""
@@ -416,19 +338,7 @@ class ExplorerTab:
         self.playback.start(self._play_identify, result, window_only)
 
     def _play_identify(self, r: IdentifyResult, window_only: bool) -> None:
-        window = len(r.window_state)
-        steps = window + 1 if window_only else PendulumScene.replay_steps(r)
-
-        def frame(k: int) -> None:
-            with self.view_lock, self.client.atomic():
-                self.scene.show_replay_pose(r, k)
-                phase = "window (observed)" if k < window else "prediction vs truth"
-                self.playback_text.content = f"▶ **step {k + 1} / {steps}** · t = {(k - window) * r.dt:+.2f} s · {phase}"
-
-        self.playback.paced(steps, r.dt, frame)
-        with self.view_lock:  # back to the still picture
-            self.scene.show_identify(r)
-            self.playback_text.content = ""
+        replay_identification(self, r, len(r.window_state) + 1 if window_only else PendulumScene.replay_steps(r))
 
     def snapshot(self) -> dict[str, Any]:
         """What this tab shows (``GET /api/sessions``): the pendulum session's summary, the shown

@@ -34,10 +34,10 @@ from app.scenario.cartpole_common import (
     pole_frequency,
     wrap,
 )
-from app.scenario.common import HORIZON, SOLVERS, WINDOW, continue_angle
+from app.scenario.common import HORIZON, WINDOW, continue_angle
+from app.scenario.model_read import check_identify_request, identify_timings, read_window
 from vcnode.data.excitation import perlin_actions
 from vcnode.models.predictor import Predictor
-from vcnode.models.spectrum import posterior_eigenvalues
 from vcnode.systems.cartpole import CartPole
 
 
@@ -130,10 +130,7 @@ def run_cartpole_identify(
     m_pole, l; ``seed`` fixes the start, the forces and the feedback gains; ``solver`` one of
     :data:`~app.scenario.common.SOLVERS`; ``samples`` K ≥ 0 posterior draws. Raises
     ``ValueError`` for an unknown solver, K < 0 or parameters the simulator rejects."""
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-    if samples < 0:
-        raise ValueError(f"samples must be >= 0, got {samples}")
+    check_identify_request(solver, samples)
     values = {name: float(params[name]) for name in ("g", "m_cart", "m_pole", "l")}
     t_start = time.perf_counter()
     dt = float(predictor.dt)
@@ -155,31 +152,20 @@ def run_cartpole_identify(
     window_obs, x0, truth_obs = observe_cartpole(window_state), observe_cartpole(state0), observe_cartpole(truth_state)
     t_sim = time.perf_counter()
 
-    ident = predictor.identify(window_obs[None], u_window[None])
-    t_ident = time.perf_counter()
-    mean_pred = predictor.predict(window_obs[None], u_window[None], x0[None], u_future[None], samples=0, solver=solver)
-    if samples > 0:
-        sample_pred = predictor.predict(window_obs[None], u_window[None], x0[None], u_future[None], samples=samples,
-                                        solver=solver, seed=seed)[:, 0]
-    else:
-        sample_pred = np.zeros((0, HORIZON, window_obs.shape[-1]))
-    t_pred = time.perf_counter()
-    eig_samples = posterior_eigenvalues(predictor, ident.d_mean[0], ident.d_std[0], samples, seed)
+    read = read_window(predictor, window_obs, u_window, x0, u_future, solver, samples, seed)
+    ident = read.ident
     t_eig = time.perf_counter()
 
-    pred_mean = np.asarray(mean_pred[0, 0], dtype=np.float64)
+    pred_mean = read.pred_mean
     err_theta = wrap(cartpole_theta(pred_mean) - truth_state[:, 2])
     err_x = pred_mean[:, 0] - truth_state[:, 0]
-    ms = 1000.0
     return CartPoleIdentifyResult(
         params=values, seed=int(seed), solver=solver, samples=int(samples), dt=dt if dt > 0 else CARTPOLE_DT,
         start_state=np.asarray(start, dtype=np.float64), window_obs=window_obs, window_state=window_state,
         window_u=u_window, x0=x0, state0=state0, u_future=u_future, pred_mean=pred_mean,
-        pred_samples=np.asarray(sample_pred, dtype=np.float64), truth_obs=truth_obs, truth_state=truth_state,
-        eigenvalues=np.asarray(ident.eigenvalues[0], dtype=np.complex128), eigenvalue_samples=eig_samples,
+        pred_samples=read.pred_samples, truth_obs=truth_obs, truth_state=truth_state,
+        eigenvalues=np.asarray(ident.eigenvalues[0], dtype=np.complex128), eigenvalue_samples=read.eigenvalue_samples,
         pole_frequency=pole_frequency(**values), rmse_x=float(np.sqrt(np.mean(err_x**2))),
         rmse_theta=float(np.sqrt(np.mean(err_theta**2))), in_distribution=cartpole_in_training_range(values),
-        timings={"simulate": (t_sim - t_start) * ms, "identify": (t_ident - t_sim) * ms,
-                 "predict": (t_pred - t_ident) * ms, "eigenvalues": (t_eig - t_pred) * ms,
-                 "total": (t_eig - t_start) * ms},
+        timings=identify_timings(t_start, t_sim, read, t_eig),
     )

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.scenario.common import PendulumSim
+from app.scenario.model_read import step_one
 from vcnode.systems.pendulum import Pendulum, angle_normalize, pendulum_cost
 
 #: MPC horizon (control steps) of the explorer's swing-up, as the paper
@@ -30,15 +31,7 @@ class SimSystem(Pendulum):
         self.torques: list[float] = []
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
-        if len(state) != 1:
-            raise ValueError(f"a single simulator steps one instance, got {len(state)}")
-        if self._sim is None:
-            new = np.asarray(super().step(state, action, params)[0], dtype=np.float64)
-        else:
-            g, m, l = (float(v) for v in params[0])  # noqa: E741
-            self._sim.set_params(g, m, l)
-            self._sim.reset(np.asarray(state[0], dtype=np.float64))
-            new = np.asarray(self._sim.step(float(action[0, 0])), dtype=np.float64)
+        new = step_one(self._sim, super().step, state, action, params)
         self.states.append(new.copy())
         self.torques.append(float(action[0, 0]))
         return new[None]

@@ -26,7 +26,6 @@ import numpy as np
 
 from app.scenario.common import (
     HORIZON,
-    SOLVERS,
     WINDOW,
     PendulumSim,
     continue_angle,
@@ -34,9 +33,10 @@ from app.scenario.common import (
     observe,
     simulate,
 )
+from app.scenario.model_read import check_identify_request, identify_timings, read_window
 from vcnode.data.excitation import perlin_actions
 from vcnode.models.predictor import Predictor
-from vcnode.models.spectrum import dominant_frequency, posterior_eigenvalues
+from vcnode.models.spectrum import dominant_frequency
 from vcnode.systems.pendulum import MAX_TORQUE, Pendulum, angle_normalize, theta_from_obs, true_frequency
 
 
@@ -147,14 +147,11 @@ def run_identify(
 
     ``predictor``: the loaded model; ``sim``: a single-instance pendulum simulator (its
     parameters and state are overwritten); g (m/s²), m (kg), l (m); ``seed`` fixes the
-    start state and both Perlin control sequences; ``solver`` one of :data:`SOLVERS`;
+    start state and both Perlin control sequences; ``solver`` one of :data:`~app.scenario.common.SOLVERS`;
     ``samples`` K ≥ 0 posterior draws for the band and the eigenvalue cloud.
     Raises ``ValueError`` for an unknown solver, K < 0 or parameters the simulator rejects.
     """
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-    if samples < 0:
-        raise ValueError(f"samples must be >= 0, got {samples}")
+    check_identify_request(solver, samples)
     t_start = time.perf_counter()
     dt = float(predictor.dt)
 
@@ -166,38 +163,22 @@ def run_identify(
     window_obs, x0, truth_obs = observe(window_state), observe(state0), observe(truth_state)
     t_sim = time.perf_counter()
 
-    ident = predictor.identify(window_obs[None], u_window[None])
-    t_ident = time.perf_counter()
-
-    mean_pred = predictor.predict(window_obs[None], u_window[None], x0[None], u_future[None], samples=0, solver=solver)
-    if samples > 0:
-        sample_pred = predictor.predict(
-            window_obs[None], u_window[None], x0[None], u_future[None], samples=samples, solver=solver, seed=seed
-        )[:, 0]
-    else:
-        sample_pred = np.zeros((0, HORIZON, window_obs.shape[-1]))
-    t_pred = time.perf_counter()
-
-    eig_samples = posterior_eigenvalues(predictor, ident.d_mean[0], ident.d_std[0], samples, seed)
+    read = read_window(predictor, window_obs, u_window, x0, u_future, solver, samples, seed)
+    ident = read.ident
     omega, lam_star, amplitude = dominant_frequency(predictor, ident.A_d[0], window_obs, dt)
     t_eig = time.perf_counter()
 
-    pred_mean = np.asarray(mean_pred[0, 0], dtype=np.float64)
+    pred_mean = read.pred_mean
     err = angle_normalize(theta_from_obs(pred_mean) - truth_state[:, 0])
-    ms = 1000.0
     return IdentifyResult(
         g=float(g), m=float(m), l=float(l), seed=int(seed), solver=solver, samples=int(samples), dt=dt,
         start_state=start, window_obs=window_obs, window_state=window_state, window_u=u_window,
         x0=x0, state0=state0, u_future=u_future,
-        pred_mean=pred_mean, pred_samples=np.asarray(sample_pred, dtype=np.float64),
+        pred_mean=pred_mean, pred_samples=read.pred_samples,
         truth_obs=truth_obs, truth_state=truth_state,
-        eigenvalues=ident.eigenvalues[0].astype(np.complex128), eigenvalue_samples=eig_samples,
+        eigenvalues=ident.eigenvalues[0].astype(np.complex128), eigenvalue_samples=read.eigenvalue_samples,
         mode_amplitude=amplitude, identified_frequency=omega, dominant_eigenvalue=lam_star,
         true_frequency=true_frequency(g, l), rmse_theta=float(np.sqrt(np.mean(err**2))),
         in_distribution=in_training_range(g, m, l),
-        timings={
-            "simulate": (t_sim - t_start) * ms, "identify": (t_ident - t_sim) * ms,
-            "predict": (t_pred - t_ident) * ms, "eigenvalues": (t_eig - t_pred) * ms,
-            "total": (t_eig - t_start) * ms,
-        },
+        timings=identify_timings(t_start, t_sim, read, t_eig),
     )

@@ -11,6 +11,7 @@ screen testable without a browser.
 - :mod:`app.views.identify` and :mod:`app.views.identify_text`: the identification's plots
   and words;
 - :mod:`app.views.swing_up` and :mod:`app.views.swing_up_text`: the swing-up's plots and words;
+- :mod:`app.views.cost_plot`: the swing-up's cost plot, the same for every system;
 - the cart-pole's (imported by their module names, not re-exported here):
   :mod:`app.views.cartpole_identify`, :mod:`app.views.cartpole_swing_up`,
   :mod:`app.views.cartpole_text` and :mod:`app.views.cartpole_geometry`.

@@ -14,6 +14,7 @@ from app.scenario.cartpole_common import CARTPOLE_DT, FORCE_LIMIT
 from app.scenario.cartpole_swing_up import CartPoleMPCProgress, CartPoleMPCResult
 from app.views.cartpole_identify import TRACK
 from app.views.cartpole_text import REFERENCE_LABEL
+from app.views.cost_plot import running_cost_plot
 from app.views.lines import MPC_PIECES, PIECES, TWO_PI, merge, now_line, pieces, pieces_series, wrap_upright
 
 #: axis titles (short: a low plot has little room for its y title)
@@ -135,22 +136,7 @@ def cartpole_force_plot(p: CartPoleMPCProgress, horizon: int, scale: float = 1.0
 
 def cartpole_cost_plot(p: CartPoleMPCProgress, horizon: int, scale: float = 1.0) -> tuple:
     """Stage cost (left) and running cost (right axis), and the reference's running cost."""
-    t = np.arange(p.k) * p.dt
-    costs = np.asarray(p.costs, dtype=np.float64)
-    ref = p.reference
-    if p.k:
-        ref_run = np.full(p.k, np.nan)
-        if ref is not None and len(ref.costs):
-            n = min(p.k, len(ref.costs))
-            ref_run[:n] = np.cumsum(np.asarray(ref.costs, dtype=np.float64))[:n]
-        data = (t, costs, np.cumsum(costs), ref_run)
-    else:
-        data = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan), np.full(1, np.nan))
-    series = ({"label": "t (s)"}, S.line("stage cost", "torque", scale, 1.5),
-              {**S.line("running cost (right axis)", "truth", scale, 2.0), "scale": "run"},
-              {**S.line(f"running cost, {REFERENCE_LABEL}", "reference", scale, 1.5, dash=[6, 3]), "scale": "run"})
-    scales = {"x": {"time": False, "range": _x_range(p, horizon)}, "y": {"auto": True}, "run": {"auto": True}}
-    return data, series, scales, S.axes("time t (s)", "task cost", scale, right=("running cost", "run"))
+    return running_cost_plot(p, _x_range(p, horizon), REFERENCE_LABEL, "task cost", scale)
 
 
 def cartpole_mpc_legend(scale: float = 1.0) -> str:

@@ -10,6 +10,7 @@ import numpy as np
 
 from app import plot_style as S
 from app.scenario import MPC_STEPS, MPCProgress, MPCResult
+from app.views.cost_plot import running_cost_plot
 from app.views.labels import REFERENCE_LABEL
 from app.views.lines import MPC_PIECES, PIECES, TWO_PI, merge, now_line, pieces, pieces_series, wrap_upright
 
@@ -134,19 +135,4 @@ def mpc_torque_plot(p: MPCProgress, horizon: int, scale: float = 1.0, stale: boo
 def cost_plot(p: MPCProgress, horizon: int, scale: float = 1.0) -> tuple[tuple[np.ndarray, ...], tuple[dict, ...], dict, tuple[dict, ...]]:
     """Stage cost (left axis) and running cost (right axis, its own scale) so far, and the
     reference's running cost up to the same step."""
-    t = np.arange(p.k) * p.dt
-    costs = np.asarray(p.costs, dtype=np.float64)
-    ref = p.reference
-    if p.k:
-        ref_run = np.full(p.k, np.nan)
-        if ref is not None and len(ref.costs):
-            n = min(p.k, len(ref.costs))
-            ref_run[:n] = np.cumsum(np.asarray(ref.costs, dtype=np.float64))[:n]
-        data = (t, costs, np.cumsum(costs), ref_run)
-    else:
-        data = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan), np.full(1, np.nan))
-    series = ({"label": "t (s)"}, S.line("stage cost", "torque", scale, 1.5),
-              {**S.line("running cost (right axis)", "truth", scale, 2.0), "scale": "run"},
-              {**S.line(f"running cost, {REFERENCE_LABEL}", "reference", scale, 1.5, dash=[6, 3]), "scale": "run"})
-    scales = {"x": {"time": False, "range": _mpc_x_range(p, horizon)}, "y": {"auto": True}, "run": {"auto": True}}
-    return data, series, scales, S.axes("time t (s)", "stage cost", scale, right=("running cost", "run"))
+    return running_cost_plot(p, _mpc_x_range(p, horizon), REFERENCE_LABEL, "stage cost", scale)

@@ -45,28 +45,19 @@ def _whole(timeline: str) -> rrb.VisibleTimeRange:
     return rrb.VisibleTimeRange(timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
 
 
-def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | None = None) -> rrb.Blueprint:
-    """The default layout; ``timeline`` is the one the time panel starts on (``mpc_step``: on
-    the MPC tab too); ``eigenvalues``: the λ the eigenvalue view must hold (:func:`eigen_bounds`)."""
-    scene = rrb.Vertical(
-        rrb.Spatial3DView(
-            name="Pendulum",
-            origin=L.WORLD,
-            eye_controls=rrb.EyeControls3D(position=(0.0, 4.5, 0.6), look_target=(0.0, 0.0, 0.0),
-                                           eye_up=(0.0, 0.0, 1.0)),
-        ),
+def scene_column(view: rrb.Spatial3DView) -> rrb.Vertical:
+    """The left column of an explorer recording: the 3D ``view``, the MuJoCo camera, the run card."""
+    return rrb.Vertical(
+        view,
         rrb.Spatial2DView(name="MuJoCo camera", origin=L.CAMERA),
         rrb.TextDocumentView(name="Run", origin=L.RUN_INFO),
         row_shares=[3, 2, 1],
     )
-    identification = rrb.Vertical(
-        rrb.TimeSeriesView(name="θ (rad): window, prediction, truth", origin=L.THETA),
-        rrb.TimeSeriesView(name="dθ/dt (rad/s)", origin=L.THETA_DOT),
-        rrb.TimeSeriesView(name="torque (N·m)", origin=L.TORQUE),
-        name="Identification",
-    )
-    x_range, y_range = eigen_bounds(eigenvalues)
-    eigen = rrb.Vertical(
+
+
+def eigen_tab(x_range: list[float], y_range: list[float]) -> rrb.Vertical:
+    """The *Eigenvalues* tab: the complex plane over ``x_range`` × ``y_range`` and the run in words."""
+    return rrb.Vertical(
         rrb.Spatial2DView(
             name="Eigenvalues of A_d near λ = 1 (Re, Im)",
             origin=L.EIGENVALUES,
@@ -76,6 +67,36 @@ def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | Non
         row_shares=[4, 1],
         name="Eigenvalues",
     )
+
+
+def explorer_blueprint(scene: rrb.Vertical, identification: rrb.Vertical, eigen: rrb.Vertical, mpc: rrb.Vertical,
+                       timeline: str) -> rrb.Blueprint:
+    """``scene`` on the left, the three tabs on the right (the MPC tab active when ``timeline``
+    is ``mpc_step``), the time panel on ``timeline``."""
+    tabs = rrb.Tabs(identification, eigen, mpc, active_tab=2 if timeline == L.MPC_STEP else 0)
+    return rrb.Blueprint(
+        rrb.Horizontal(scene, tabs, column_shares=[2, 3]),
+        rrb.TimePanel(timeline=timeline),
+        collapse_panels=False,
+    )
+
+
+def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | None = None) -> rrb.Blueprint:
+    """The default layout; ``timeline`` is the one the time panel starts on (``mpc_step``: on
+    the MPC tab too); ``eigenvalues``: the λ the eigenvalue view must hold (:func:`eigen_bounds`)."""
+    scene = scene_column(rrb.Spatial3DView(
+        name="Pendulum",
+        origin=L.WORLD,
+        eye_controls=rrb.EyeControls3D(position=(0.0, 4.5, 0.6), look_target=(0.0, 0.0, 0.0),
+                                       eye_up=(0.0, 0.0, 1.0)),
+    ))
+    identification = rrb.Vertical(
+        rrb.TimeSeriesView(name="θ (rad): window, prediction, truth", origin=L.THETA),
+        rrb.TimeSeriesView(name="dθ/dt (rad/s)", origin=L.THETA_DOT),
+        rrb.TimeSeriesView(name="torque (N·m)", origin=L.TORQUE),
+        name="Identification",
+    )
+    eigen = eigen_tab(*eigen_bounds(eigenvalues))
     whole = [_whole(L.MPC_STEP), _whole(L.STEP)]
     mpc = rrb.Vertical(
         rrb.TimeSeriesView(name="θ from upright (rad): learned MPC, true dynamics (iLQR)", origin=L.MPC_PLOTS,
@@ -93,12 +114,7 @@ def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | Non
         row_shares=[3, 2, 2, 3, 2],
         name="MPC",
     )
-    tabs = rrb.Tabs(identification, eigen, mpc, active_tab=2 if timeline == L.MPC_STEP else 0)
-    return rrb.Blueprint(
-        rrb.Horizontal(scene, tabs, column_shares=[2, 3]),
-        rrb.TimePanel(timeline=timeline),
-        collapse_panels=False,
-    )
+    return explorer_blueprint(scene, identification, eigen, mpc, timeline)
 
 
 def build_eval_control_blueprint(starts: Sequence[str], controllers: Sequence[str],

@@ -15,7 +15,7 @@ from __future__ import annotations
 import rerun.blueprint as rrb
 
 from vcnode.recording import layout as L
-from vcnode.recording.blueprint import _whole
+from vcnode.recording.blueprint import _whole, eigen_tab, explorer_blueprint, scene_column
 
 #: the eigenvalue view: a square of this half width around λ = 1
 EIGEN_HALF = 0.15
@@ -23,28 +23,17 @@ EIGEN_HALF = 0.15
 
 def build_cartpole_blueprint(timeline: str = L.STEP) -> rrb.Blueprint:
     """The default layout of a cart-pole recording; ``timeline`` is the one the time panel starts on."""
-    scene = rrb.Vertical(
+    scene = scene_column(
         rrb.Spatial3DView(name="Cart-pole", origin=L.WORLD,
                           eye_controls=rrb.EyeControls3D(position=(0.0, -6.5, 0.8), look_target=(0.0, 0.0, 0.3),
-                                                         eye_up=(0.0, 0.0, 1.0))),
-        rrb.Spatial2DView(name="MuJoCo camera", origin=L.CAMERA),
-        rrb.TextDocumentView(name="Run", origin=L.RUN_INFO),
-        row_shares=[3, 2, 1],
-    )
+                                                         eye_up=(0.0, 0.0, 1.0))))
     identification = rrb.Vertical(
         rrb.TimeSeriesView(name="θ from upright (rad): window, prediction, truth", origin=L.THETA),
         rrb.TimeSeriesView(name="cart x (m)", origin=L.X),
         rrb.TimeSeriesView(name="force (N)", origin=L.FORCE),
         name="Identification",
     )
-    eigen = rrb.Vertical(
-        rrb.Spatial2DView(name="Eigenvalues of A_d near λ = 1 (Re, Im)", origin=L.EIGENVALUES,
-                          visual_bounds=rrb.VisualBounds2D(x_range=[1.0 - EIGEN_HALF, 1.0 + EIGEN_HALF],
-                                                           y_range=[-EIGEN_HALF, EIGEN_HALF])),
-        rrb.TextDocumentView(name="The run (rounded)", origin=L.IDENTIFY_SUMMARY),
-        row_shares=[4, 1],
-        name="Eigenvalues",
-    )
+    eigen = eigen_tab([1.0 - EIGEN_HALF, 1.0 + EIGEN_HALF], [-EIGEN_HALF, EIGEN_HALF])
     whole = [_whole(L.MPC_STEP), _whole(L.STEP)]
     mpc = rrb.Vertical(
         rrb.TimeSeriesView(name="θ from upright (rad): learned MPC, true dynamics", origin=L.MPC_PLOTS,
@@ -65,6 +54,4 @@ def build_cartpole_blueprint(timeline: str = L.STEP) -> rrb.Blueprint:
         row_shares=[3, 2, 2, 2, 3, 2],
         name="MPC",
     )
-    tabs = rrb.Tabs(identification, eigen, mpc, active_tab=2 if timeline == L.MPC_STEP else 0)
-    return rrb.Blueprint(rrb.Horizontal(scene, tabs, column_shares=[2, 3]), rrb.TimePanel(timeline=timeline),
-                         collapse_panels=False)
+    return explorer_blueprint(scene, identification, eigen, mpc, timeline)
