@@ -8,6 +8,8 @@ instances), run by a module-level function; the learned model is loaded once per
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
+import threading
 from typing import Any, Callable
 
 _MODEL_CACHE: dict[str, Any] = {}
@@ -30,6 +32,10 @@ def cached_predictor(path: str):
     return _MODEL_CACHE[path]
 
 
+def _exit_on_signal(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
 def run_tasks(fn: Callable[[dict], dict], tasks: list[dict], workers: int, progress: bool = True,
               desc: str = "evaluate") -> list[dict]:
     """``fn`` on every task, in ``workers`` spawned processes when more than one (outputs in
@@ -39,10 +45,18 @@ def run_tasks(fn: Callable[[dict], dict], tasks: list[dict], workers: int, progr
     outputs: list[dict] = []
     bar = tqdm(total=sum(len(t["index"]) for t in tasks), unit="episode", disable=not progress, desc=desc)
     if workers > 1 and len(tasks) > 1:
-        with mp.get_context("spawn").Pool(workers, initializer=worker_init) as pool:
-            for out in pool.imap_unordered(fn, tasks):
-                outputs.append(out)
-                bar.update(len(out["index"]))
+        # SIGTERM (kill, timeout) would end this process and leave the workers computing:
+        # turned into SystemExit, it leaves the pool's block, which terminates them
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _exit_on_signal) if main else None
+        try:
+            with mp.get_context("spawn").Pool(workers, initializer=worker_init) as pool:
+                for out in pool.imap_unordered(fn, tasks):
+                    outputs.append(out)
+                    bar.update(len(out["index"]))
+        finally:
+            if main:
+                signal.signal(signal.SIGTERM, previous)
     else:
         for task in tasks:
             outputs.append(fn(task))
