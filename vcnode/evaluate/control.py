@@ -75,7 +75,7 @@ from vcnode.data.generate import check_writable
 from vcnode.data.randomize import sample_params
 from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
 from vcnode.evaluate.failure_modes import episode_modes, mode_fractions
-from vcnode.evaluate.pool import cached_predictor, run_tasks, stats_ms
+from vcnode.evaluate.pool import cached_predictor, check_selection, run_tasks, stats_ms
 from vcnode.mpc.closed_loop import run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
 from vcnode.mpc.excitation import check_excitation, excitation_actions, make_excitation
@@ -221,14 +221,7 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
     result (the one-process result but for the timings); the other ranks return None."""
     main_rank = dist is None or dist.is_main
 
-    if cfg.instances < 1:
-        raise ValueError(f"instances must be at least 1, got {cfg.instances}")
-    for c in cfg.controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
-    for s in cfg.starts:
-        if s not in STARTS:
-            raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
+    check_selection(cfg.instances, cfg.controllers, CONTROLLERS, cfg.starts, STARTS)
     check_excitation(cfg.excitation)
     if cfg.rrd:
         from vcnode.recording.log_eval import check_eval_path

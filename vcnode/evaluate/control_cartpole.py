@@ -45,7 +45,7 @@ import numpy as np
 from vcnode.data.excitation import perlin_actions
 from vcnode.data.generate import check_writable, write_npz
 from vcnode.data.randomize import sample_params
-from vcnode.evaluate.pool import cached_predictor, run_tasks, stats_ms
+from vcnode.evaluate.pool import cached_predictor, check_selection, run_tasks, stats_ms
 from vcnode.mpc.cartpole.energy_lqr import CartPoleEnergyLQR
 from vcnode.mpc.cartpole.excitation import CartPoleExcitation
 from vcnode.mpc.cartpole.ilqr import CartPoleILQR
@@ -131,14 +131,7 @@ def run_task(task: dict) -> dict:
 
 
 def _check(cfg: CartPoleEvalConfig) -> None:
-    if cfg.instances < 1:
-        raise ValueError(f"instances must be at least 1, got {cfg.instances}")
-    for c in cfg.controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
-    for s in cfg.starts:
-        if s not in STARTS:
-            raise ValueError(f"unknown start set {s!r}; choose from {', '.join(STARTS)}")
+    check_selection(cfg.instances, cfg.controllers, CONTROLLERS, cfg.starts, STARTS)
     if cfg.outcomes:
         check_writable(cfg.outcomes)
     if "vcnode" in cfg.controllers:

@@ -65,6 +65,19 @@ def run_tasks(fn: Callable[[dict], dict], tasks: list[dict], workers: int, progr
     return outputs
 
 
+def check_selection(instances: int, controllers, known_controllers, starts, known_starts) -> None:
+    """``ValueError`` naming the choices for fewer than 1 instance, an unknown controller or an
+    unknown start set."""
+    if instances < 1:
+        raise ValueError(f"instances must be at least 1, got {instances}")
+    for c in controllers:
+        if c not in known_controllers:
+            raise ValueError(f"unknown controller {c!r}; choose from {', '.join(known_controllers)}")
+    for s in starts:
+        if s not in known_starts:
+            raise ValueError(f"unknown start set {s!r}; choose from {', '.join(known_starts)}")
+
+
 def stats_ms(seconds) -> dict[str, float]:
     """``{"median", "p95"}`` in milliseconds of the finite entries of ``seconds`` (NaN if none)."""
     import numpy as np
@@ -76,4 +89,4 @@ def stats_ms(seconds) -> dict[str, float]:
     return {"median": float(np.median(s) * 1e3), "p95": float(np.percentile(s, 95) * 1e3)}
 
 
-__all__ = ["cached_predictor", "run_tasks", "stats_ms", "worker_init"]
+__all__ = ["cached_predictor", "check_selection", "run_tasks", "stats_ms", "worker_init"]
