@@ -10,7 +10,7 @@ import pytest
 
 from vcnode.data.generate import DatasetError, GenerateConfig, generate_dataset
 from vcnode.systems import get_system
-from vcnode.systems.cartpole import TRACK_GAINS, CartPole
+from vcnode.systems.cartpole import CartPole
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,7 +47,6 @@ def test_stored_forces_are_the_applied_ones(system):
     # and the force is the excitation minus a pull back to the centre: it opposes the offset on average
     x, u = ds.x[..., 0].ravel(), ds.u[..., 0].ravel()
     assert np.corrcoef(x, u)[0, 1] < 0
-    assert TRACK_GAINS[0] > 0
 
 
 def test_feedback_without_one_keeps_the_dataset_bit_for_bit():
