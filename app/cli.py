@@ -52,7 +52,7 @@ class OneLineErrors(TyperGroup):
         except click_errors.ClickException as exc:
             typer.echo(f"error: {one_line(exc.format_message())}", err=True)
             code = exc.exit_code
-        except click_errors.Abort:
+        except typer.Abort:
             typer.echo("error: aborted", err=True)
             code = 1
         code = code if isinstance(code, int) else 0
