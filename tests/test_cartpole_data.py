@@ -1,5 +1,6 @@
 """Cart-pole training data: the ``random`` start set, the ``track`` feedback that keeps the cart
-on the track, and the stored forces being the ones the simulator received."""
+on the track, the ``balance`` feedback that keeps the pole up with forces that still identify
+it, and the stored forces being the ones the simulator received."""
 
 import subprocess
 import sys
@@ -35,6 +36,25 @@ def test_track_feedback_keeps_the_cart_on_the_track_where_the_excitation_alone_d
     assert np.percentile(np.abs(held.x[..., 4]), 99) > 5.0
 
 
+def test_balance_feedback_keeps_the_pole_up_with_forces_that_are_not_a_state_feedback():
+    common = dict(system="cartpole", episodes=200, steps=300, seed=5, actions="mixed", start="gym")
+    free = generate_dataset(GenerateConfig(**common, feedback="track"))
+    held = generate_dataset(GenerateConfig(**common, feedback="balance"))
+    up = lambda ds: (ds.x[..., 2] >= np.cos(0.5)).all(axis=1).mean()  # noqa: E731
+    assert up(free) < 0.05 and up(held) > 0.95
+    assert (np.abs(held.x[..., 0]) > 2.4).mean() == 0.0
+    # the force is far from a function of the state: regressed on it, a large share is left over
+    S = np.concatenate([held.state[:, :-1].reshape(-1, 4), np.ones((200 * 299, 1))], axis=1)
+    u = held.u[:, :-1].reshape(-1)
+    rest = u - S @ np.linalg.lstsq(S, u, rcond=None)[0]
+    assert rest.std() > 0.3 * u.std()
+    # and the gain is the nominal LQR's, which the evaluation's excitation also uses
+    from vcnode.mpc.cartpole.excitation import CartPoleExcitation
+    from vcnode.systems.cartpole import nominal_upright_gain
+
+    np.testing.assert_allclose(nominal_upright_gain(), CartPoleExcitation(1).K[0], rtol=1e-6)
+
+
 @pytest.mark.parametrize("system", ["cartpole", "mujoco-cartpole"])
 def test_stored_forces_are_the_applied_ones(system):
     ds = generate_dataset(GenerateConfig(system=system, episodes=6, steps=60, seed=2, actions="perlin",
@@ -57,7 +77,7 @@ def test_feedback_without_one_keeps_the_dataset_bit_for_bit():
 
 
 def test_unknown_feedback_is_one_error_line_and_writes_nothing(tmp_path):
-    with pytest.raises(DatasetError, match="feedback 'bogus'.*none, track"):
+    with pytest.raises(DatasetError, match="feedback 'bogus'.*none, track, balance"):
         generate_dataset(GenerateConfig(system="cartpole", episodes=2, steps=5, feedback="bogus"))
     with pytest.raises(DatasetError, match="choose from none$"):
         generate_dataset(GenerateConfig(system="pendulum", episodes=2, steps=5, feedback="track"))

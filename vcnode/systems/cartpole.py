@@ -41,6 +41,14 @@ drawn per episode, k_p, k_d ~ U(1, 5) (N/m, N·s/m). Without it a ±10 N excitat
 thirds of the episodes off the ±2.4 m track (to |x| ≈ 15 m at the 99th percentile over 300
 steps), where no controller ever goes; with it |x| stays within about 2 m. The gains use no
 instance parameter.
+Data feedback ``"balance"``: near upright (cos θ ≥ cos 0.5) the family's *nominal* LQR at
+upright with its gain scaled per episode by U(0.7, 1.3), elsewhere the track pull; the
+excitation is scaled per episode by U(0.05, 0.6) and added: ``F = clip(s·a − K s)``. From
+``CartPole-v1``'s starts it keeps most poles up for the whole episode with forces that are
+not a function of the state, the windows that identify a balancing pole: fed back alone, an
+LQR makes ``u = −K x`` and a model can explain the window by a stable closed loop with no
+input (what a model trained without them identified at upright). Gains use no instance
+parameter.
 """
 
 from __future__ import annotations
@@ -54,6 +62,15 @@ MAX_FORCE = 10.0
 START_NOISE = 0.05
 #: per-episode range of the track feedback's gains k_p (N/m) and k_d (N·s/m)
 TRACK_GAINS = (1.0, 5.0)
+#: the balance feedback: per-episode scale of the excitation and of the nominal LQR gain, and
+#: where the LQR acts (cos θ at least this)
+BALANCE_NOISE = (0.05, 0.6)
+BALANCE_GAIN = (0.7, 1.3)
+BALANCE_COS = float(np.cos(0.5))
+#: the balance feedback's LQR weights, Q = diag on (x, ẋ, θ, θ̇) and R (those of the
+#: evaluation's excitation, :class:`vcnode.mpc.cartpole.energy_lqr.CartPoleEnergyLQRConfig`)
+BALANCE_Q = (0.1, 0.1, 1.0, 0.01)
+BALANCE_R = 0.01
 
 
 def check_cartpole_params(params: np.ndarray) -> np.ndarray:
@@ -67,6 +84,25 @@ def check_cartpole_params(params: np.ndarray) -> np.ndarray:
         value = params[..., column][bad[..., column]].flat[0]
         raise ValueError(f"cartpole parameter {CartPole.param_names[column]} = {value!r} must be positive and finite")
     return params
+
+
+def nominal_upright_gain() -> np.ndarray:
+    """The discrete LQR gain ``K (4,)`` (``F = −K s`` on (x, ẋ, θ, θ̇)) of the nominal cart-pole
+    at upright, Q = diag(:data:`BALANCE_Q`), R = :data:`BALANCE_R`, on the update's Jacobians
+    at rest by central differences (the update is smooth there)."""
+    from scipy.linalg import solve_discrete_are
+
+    system, p, eps = CartPole(), CartPole.nominal[None], 1e-6
+    A, B = np.empty((4, 4)), np.empty((4, 1))
+    for j in range(4):
+        d = np.zeros((1, 4))
+        d[0, j] = eps
+        A[:, j] = (system.step(d, np.zeros((1, 1)), p) - system.step(-d, np.zeros((1, 1)), p))[0] / (2 * eps)
+    B[:, 0] = (system.step(np.zeros((1, 4)), np.full((1, 1), eps), p)
+               - system.step(np.zeros((1, 4)), np.full((1, 1), -eps), p))[0] / (2 * eps)
+    Q, R = np.diag(BALANCE_Q), np.array([[BALANCE_R]])
+    P = solve_discrete_are(A, B, Q, R)
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)[0]
 
 
 class CartPole(System):
@@ -94,19 +130,32 @@ class CartPole(System):
             return rng.uniform(low, high, size=(n, 4))
         raise ValueError(f"unknown start mode {mode!r}; expected 'swingup', 'gym' or 'random'")
 
-    feedbacks = ("track",)
+    feedbacks = ("track", "balance")
 
     def excitation_feedback(self, name: str, rng: np.random.Generator, n: int):
-        """``"track"``: ``F = clip(a − k_p x − k_d ẋ, ±10)`` with k_p, k_d ~ U(1, 5) per episode
-        (see the module docstring); else as :meth:`System.excitation_feedback`."""
-        if name != "track":
+        """``"track"``: ``F = clip(a − k_p x − k_d ẋ, ±10)`` with k_p, k_d ~ U(1, 5) per episode;
+        ``"balance"``: the nominal LQR near upright (see the module docstring); else as
+        :meth:`System.excitation_feedback`."""
+        if name not in self.feedbacks:
             return super().excitation_feedback(name, rng, n)
         kp, kd = rng.uniform(*TRACK_GAINS, size=(2, n, 1))
 
         def track(state: np.ndarray, excitation: np.ndarray) -> np.ndarray:
             return np.clip(excitation - kp * state[:, :1] - kd * state[:, 1:2], -MAX_FORCE, MAX_FORCE)
 
-        return track
+        if name == "track":
+            return track
+        scale = rng.uniform(*BALANCE_NOISE, size=(n, 1))
+        gain = rng.uniform(*BALANCE_GAIN, size=(n, 1)) * nominal_upright_gain()  # (n, 4)
+
+        def balance(state: np.ndarray, excitation: np.ndarray) -> np.ndarray:
+            s = np.asarray(state, dtype=np.float64)
+            up = (np.cos(s[:, 2]) >= BALANCE_COS)[:, None]
+            wrapped = np.concatenate([s[:, :2], (s[:, 2:3] + np.pi) % (2 * np.pi) - np.pi, s[:, 3:]], axis=1)
+            lqr = np.clip(scale * excitation - (gain * wrapped).sum(axis=1, keepdims=True), -MAX_FORCE, MAX_FORCE)
+            return np.where(up, lqr, track(s, scale * excitation))
+
+        return balance
 
     def step(self, state: np.ndarray, action: np.ndarray, params: np.ndarray) -> np.ndarray:
         """Advance E instances by 0.02 s: state (E, 4), action (E, 1) in N, params (E, 4)."""
