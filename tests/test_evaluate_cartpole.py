@@ -59,7 +59,7 @@ def test_the_learned_controller_runs_the_same_episodes_from_its_history():
 @pytest.mark.parametrize("args, option", [
     (["--starts", "gym"], "--starts"),
     (["--controllers", "vcnode,lqr"], "--controllers"),
-    (["--rrd", "x.rrd"], "--rrd"),
+    (["--rrd", "/nonexistent-vcnode/x.rrd"], "--rrd"),  # --rrd works for the cart-pole; a bad path does not
     (["--excitation", "perlin"], "--excitation"),
     (["--model", "assets/models/mujoco-pendulum-vcnodeti"], "--model"),
 ])

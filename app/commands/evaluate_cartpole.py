@@ -3,6 +3,8 @@
 Example: ``vcnode-app evaluate control --system cartpole --model assets/models/mujoco-cartpole-vcnodeti
 --instances 2000 --seed 0 --json``. The learned latent MPC and the true-dynamics references run
 on the same instances and start sets; JSON keys in :mod:`vcnode.evaluate.control_cartpole`.
+``--rrd FILE`` records the first ``--rrd-episodes`` episodes of every controller and start set
+(cart x, θ, force, stage cost) and the summary table (paths under ``/eval/control``).
 Bad arguments print one ``error: --option: ...`` line and exit 2, and nothing is written.
 """
 
@@ -19,7 +21,8 @@ from app.commands.mpc_settings import parse_mpc_settings
 
 def run_cartpole(model: str, instances: int, seed: int, system: str, controllers: Optional[str],
                  starts: Optional[str], horizon: Optional[int], workers: int, chunk: int, png: Optional[str],
-                 outcomes: Optional[str], as_json: bool, progress: bool, mpc: list[str]) -> None:
+                 outcomes: Optional[str], as_json: bool, progress: bool, mpc: list[str], rrd: Optional[str] = None,
+                 rrd_episodes: int = 50) -> None:
     """Check the arguments (already parsed as numbers by ``evaluate control``) and run."""
     from vcnode.evaluate.control_cartpole import CONTROLLERS, STARTS, CartPoleEvalConfig, evaluate_cartpole
     from vcnode.models.checkpoint import CheckpointError
@@ -32,6 +35,14 @@ def run_cartpole(model: str, instances: int, seed: int, system: str, controllers
         bad_argument(f"must be a comma-separated subset of {','.join(CONTROLLERS)}, got {controllers!r}", "--controllers")
     if not start_sets or any(s not in STARTS for s in start_sets):
         bad_argument(f"must be a comma-separated subset of {','.join(STARTS)}, got {starts!r}", "--starts")
+    if rrd is not None:
+        from vcnode.recording.log_eval import check_eval_path
+        from vcnode.recording.session import RecordingError
+
+        try:
+            rrd = str(check_eval_path(rrd))
+        except RecordingError as exc:
+            bad_argument(str(exc), "--rrd")
     if "vcnode" in names and not Path(model).is_dir():
         bad_argument(f"{model}: checkpoint directory not found", "--model")
     try:
@@ -39,7 +50,8 @@ def run_cartpole(model: str, instances: int, seed: int, system: str, controllers
     except ValueError as exc:
         bad_argument(str(exc), "--mpc")
     cfg = CartPoleEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
-                             starts=start_sets, workers=workers, chunk=chunk, png=png, outcomes=outcomes,
+                             starts=start_sets, workers=workers, chunk=chunk, png=png, outcomes=outcomes, rrd=rrd,
+                             rrd_episodes=rrd_episodes,
                              progress=progress, controller_options=options,
                              **({} if horizon is None else {"horizon": horizon}))
     try:
@@ -66,7 +78,7 @@ def format_table(result: dict) -> str:
     if lat:
         lines.append("latency ms (median / p95): " + ", ".join(
             f"{k} {v['median']:.2f} / {v['p95']:.2f}" for k, v in lat.items()))
-    for key, label in (("png", "figure"), ("outcomes", "per-instance outcomes")):
+    for key, label in (("png", "figure"), ("outcomes", "per-instance outcomes"), ("rrd", "recording")):
         if result.get(key):
             lines.append(f"{label}: {result[key]}")
     return "\n".join(lines)

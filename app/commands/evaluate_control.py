@@ -77,14 +77,12 @@ def control(
     if system in ("cartpole", "mujoco-cartpole"):
         from app.commands.evaluate_cartpole import run_cartpole
 
-        for name, value in (("--rrd", rrd), ("--excitation", None if excitation == "pump" else excitation)):
-            if value is not None:
-                bad_argument("not available for the cart-pole (its excitation is fixed by its task)"
-                             if name == "--excitation" else "not available for the cart-pole yet", name)
+        if excitation != "pump":
+            bad_argument("not available for the cart-pole (its excitation is fixed by its task)", "--excitation")
         run_cartpole(model=model, instances=instances, seed=seed, system=system, controllers=controllers,
                      starts=starts, horizon=None if horizon is None else integer("horizon", horizon, 1),
                      workers=workers, chunk=chunk, png=png, outcomes=outcomes, as_json=as_json, progress=progress,
-                     mpc=mpc)
+                     mpc=mpc, rrd=rrd, rrd_episodes=integer("rrd-episodes", rrd_episodes, 0))
         return
     if horizon is not None:
         bad_argument("only for the cart-pole (the pendulum's horizon is 24)", "--horizon")

@@ -1,7 +1,9 @@
 """``vcnode-app record``: run the explorer's scenario without a browser and save a Rerun file.
 
 Example: ``vcnode-app record --g 9.81 --m 1.0 --l 1.0 --seed 0 --mpc --out run.rrd``, then
-``vcnode-app view run.rrd``. The identify-and-predict run (and with ``--mpc`` the swing-up,
+``vcnode-app view run.rrd``. ``--system cartpole`` records the cart-pole instead (its parameters
+``--g --m-cart --m-pole --l``, ``l`` the pole's half-length; :mod:`app.commands.record_cartpole`).
+The pendulum's identify-and-predict run (and with ``--mpc`` the swing-up,
 its first 30 steps excited by ``--excitation``, and the same swing-up solved with the true
 dynamics, iLQR on the true g, m, l, each with a progress bar on stderr) is computed first;
 only then is ``--out`` written. A file with ``--mpc`` opens on the MPC tab and its timeline;
@@ -23,8 +25,15 @@ from typing import Optional
 import typer
 
 
+#: the systems ``--system`` takes
+SYSTEMS = ("pendulum", "cartpole")
+#: defaults of the shared options per system: --g (m/s²), --l (m: the rod's length, the pole's half-length)
+DEFAULTS = {"pendulum": {"g": 10.0, "l": 1.0}, "cartpole": {"g": 9.8, "l": 0.5}}
+
+
 def _render_frames(sim, states):
-    """Offscreen camera images (T, h, w, 3) of the simulator posed at each (θ, θ̇) of ``states``."""
+    """Offscreen camera images (T, h, w, 3) of the simulator (pendulum or cart-pole) posed at
+    each state of ``states`` ((θ, θ̇) or (x, ẋ, θ, θ̇))."""
     import numpy as np
 
     frames = []
@@ -40,15 +49,22 @@ def register(cli: typer.Typer) -> None:
 
     @cli.command("record")
     def record(
-        g: float = typer.Option(10.0, "--g", help="Gravity in m/s²."),
-        m: float = typer.Option(1.0, "--m", help="Mass of the rod in kg."),
-        l: float = typer.Option(1.0, "--l", help="Length of the rod in m."),  # noqa: E741
+        system: str = typer.Option("pendulum", "--system", help="What to record: pendulum or cartpole."),
+        g: Optional[float] = typer.Option(None, "--g", help="Gravity in m/s² (default 10; the cart-pole's 9.8)."),
+        m: Optional[float] = typer.Option(None, "--m", help="Mass of the rod in kg (pendulum; default 1)."),
+        l: Optional[float] = typer.Option(None, "--l", help="Length of the rod in m (default 1); the cart-pole's "  # noqa: E741
+                                                            "pole half-length (default 0.5)."),
+        m_cart: Optional[float] = typer.Option(None, "--m-cart", help="Cart mass in kg (cart-pole; default 1)."),
+        m_pole: Optional[float] = typer.Option(None, "--m-pole", help="Pole mass in kg (cart-pole; default 0.1)."),
         seed: int = typer.Option(0, min=0, max=2**31 - 1, help="Seed of the start state and both Perlin torque sequences."),
         mpc: bool = typer.Option(False, "--mpc", help="Also run the MPC swing-up and record it."),
-        mpc_steps: int = typer.Option(200, min=31, max=400, help="Closed-loop steps of --mpc (the first 30 excite)."),
-        excitation: str = typer.Option("pump", help="Excitation of --mpc's first 30 steps: pump (energy pumping) "
-                                                    "or perlin (the seed's Perlin torques)."),
-        model: Optional[Path] = typer.Option(None, help="Checkpoint folder (default: the shipped MuJoCo-pendulum model)."),
+        mpc_steps: Optional[int] = typer.Option(None, help="Closed-loop steps of --mpc (the first 30 excite): pendulum "
+                                                           "31-400, default 200; cart-pole 100-1000, default 500."),
+        excitation: Optional[str] = typer.Option(None, help="Excitation of --mpc's first 30 steps (pendulum): pump "
+                                                            "(energy pumping, the default) or perlin (the seed's "
+                                                            "Perlin torques)."),
+        model: Optional[Path] = typer.Option(None, help="Checkpoint folder (default: the shipped MuJoCo-pendulum "
+                                                        "model; for the cart-pole mujoco-cartpole-vcnodeti)."),
         samples: int = typer.Option(16, min=0, max=64, help="Posterior samples for the band and the eigenvalue cloud."),
         solver: str = typer.Option("exact", help="Prediction solver: exact, rk4, euler or dopri5."),
         camera: bool = typer.Option(True, "--camera/--no-camera", help="Record MuJoCo camera images."),
@@ -69,6 +85,35 @@ def register(cli: typer.Typer) -> None:
         except RecordingError as exc:
             bad_argument(str(exc), "--out")
         from app.scenario import SOLVERS
+
+        if system not in SYSTEMS:
+            bad_argument(f"unknown system {system!r}; choose one of {', '.join(SYSTEMS)}", "--system")
+        other = "cartpole" if system == "pendulum" else "pendulum"
+        for name, value in (("--m", m), ("--excitation", excitation)) if system == "cartpole" else \
+                (("--m-cart", m_cart), ("--m-pole", m_pole)):
+            if value is not None:
+                bad_argument(f"is an option of --system {other}, not of {system}", name)
+        g = DEFAULTS[system]["g"] if g is None else g
+        l = DEFAULTS[system]["l"] if l is None else l  # noqa: E741
+        if solver not in SOLVERS:
+            bad_argument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}", "--solver")
+        if system == "cartpole":
+            from app.commands.record_cartpole import check_cartpole_options, record_cartpole
+            from app.settings import DEFAULT_CARTPOLE_MODEL
+
+            params = {"g": g, "m_cart": 1.0 if m_cart is None else m_cart,
+                      "m_pole": 0.1 if m_pole is None else m_pole, "l": l}
+            steps = check_cartpole_options(params, mpc_steps)
+            line = record_cartpole(path, params, seed=seed, mpc=mpc, mpc_steps=steps, samples=samples, solver=solver,
+                                   model=Path(model) if model is not None else DEFAULT_CARTPOLE_MODEL,
+                                   render=_render_frames if camera else None)
+            typer.echo(f"wrote {path}: {line}")
+            return
+        m = 1.0 if m is None else m
+        excitation = "pump" if excitation is None else excitation
+        mpc_steps = 200 if mpc_steps is None else mpc_steps
+        if not 31 <= mpc_steps <= 400:
+            bad_argument(f"the pendulum's swing-up takes 31 to 400 steps, got {mpc_steps}", "--mpc-steps")
         from vcnode.systems.mujoco_pendulum import check_params
 
         for name, value in (("--g", g), ("--m", m), ("--l", l)):
@@ -77,8 +122,6 @@ def register(cli: typer.Typer) -> None:
                               value if name == "--l" else 1.0])
             except ValueError as exc:
                 bad_argument(str(exc), name)
-        if solver not in SOLVERS:
-            bad_argument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}", "--solver")
         from vcnode.mpc.excitation import EXCITATIONS
 
         if excitation not in EXCITATIONS:

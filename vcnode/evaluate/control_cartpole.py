@@ -31,6 +31,9 @@ JSON keys (``evaluate_cartpole(...)`` returns this dict):
   identification share, ``{"median", "p95"}`` each
 - ``png``, ``outcomes`` (paths or null), ``config``, ``controller`` (the learned controller's
   settings, core and task, or null)
+- ``rrd`` (str or null): the Rerun recording written (``rrd``): per start set and controller its
+  metrics and the first ``rrd_episodes`` episodes' cart x, θ, force and stage cost
+  (:func:`vcnode.recording.log_eval.record_cartpole_control_eval`, paths under ``/eval/control``)
 """
 
 from __future__ import annotations
@@ -83,6 +86,10 @@ class CartPoleEvalConfig:
     chunk: int = 250
     png: str | None = None
     outcomes: str | None = None
+    #: Rerun recording of the episodes (.rrd), or None
+    rrd: str | None = None
+    #: episodes recorded per controller and start set (the first instances)
+    rrd_episodes: int = 50
     progress: bool = True
     controller_options: dict = field(default_factory=dict)
 
@@ -121,19 +128,28 @@ def run_task(task: dict) -> dict:
     score = score_episodes(ep.state, ep.u)
     ctrl = slice(ep.excitation_steps, cfg.steps)
     keep = task["index"] < TRACE_INSTANCES
+    rec = task["index"] < (cfg.rrd_episodes if cfg.rrd else 0)
     return {"start": task["start"], "controller": task["controller"], "index": task["index"],
             "cost": score.cost, "swingup": score.swingup, "balance": score.balance, "inside": score.inside,
             "up_s": score.up_s, "safe": ep.used_safe_action[:, ctrl].mean(axis=1),
             "model_failures": int(getattr(controller, "model_failures", 0)),
             "budget_cuts": int(getattr(controller, "budget_cuts", 0)),
             "qp_s": ep.qp_s[:, ctrl].ravel(), "identify_per_instance_s": ep.identify_s[ctrl] / len(task["index"]),
-            "trace_index": task["index"][keep], "trace_state": ep.state[keep]}
+            "trace_index": task["index"][keep], "trace_state": ep.state[keep],
+            "rec_index": task["index"][rec], "rec_state": ep.state[rec], "rec_force": ep.u[rec, :, 0],
+            "rec_cost": ep.cost[rec]}
 
 
 def _check(cfg: CartPoleEvalConfig) -> None:
     check_selection(cfg.instances, cfg.controllers, CONTROLLERS, cfg.starts, STARTS)
     if cfg.outcomes:
         check_writable(cfg.outcomes)
+    if cfg.rrd:
+        from vcnode.recording.log_eval import check_eval_path
+
+        check_eval_path(cfg.rrd)  # RecordingError (a ValueError) before any work
+        if cfg.rrd_episodes < 0:
+            raise ValueError(f"rrd_episodes must be at least 0, got {cfg.rrd_episodes}")
     if "vcnode" in cfg.controllers:
         controller_settings(cfg.controller_options, cfg.system)
         trained_on = str(getattr(getattr(cached_predictor(cfg.model), "loaded", None), "system", "cartpole"))
@@ -164,7 +180,7 @@ def evaluate_cartpole(cfg: CartPoleEvalConfig) -> dict[str, Any]:
             outs = sorted((o for o in outputs if o["start"] == s and o["controller"] == c), key=lambda o: o["index"][0])
             m = {k: np.concatenate([o[k] for o in outs]) for k in
                  ("cost", "swingup", "balance", "inside", "up_s", "safe", "qp_s", "identify_per_instance_s",
-                  "trace_index", "trace_state")}
+                  "trace_index", "trace_state", "rec_index", "rec_state", "rec_force", "rec_cost")}
             merged[(s, c)] = m
             up = m["up_s"][np.isfinite(m["up_s"])]
             results[s][c] = {
@@ -188,7 +204,7 @@ def evaluate_cartpole(cfg: CartPoleEvalConfig) -> dict[str, Any]:
             for k in ("cost", "swingup", "balance", "inside", "up_s"):
                 arrays[f"{s}__{c}__{k}"] = m[k]
         write_npz(cfg.outcomes, arrays)
-    return {
+    result = {
         "model": cfg.model, "system": cfg.system, "instances": N, "seed": cfg.seed, "steps": cfg.steps,
         "excitation_steps": cfg.excitation_steps, "horizon": cfg.horizon, "workers": cfg.workers,
         "wall_time_s": float(wall),
@@ -196,10 +212,21 @@ def evaluate_cartpole(cfg: CartPoleEvalConfig) -> dict[str, Any]:
                        "max": float(params[:, i].max())} for i, n in enumerate(system.param_names)},
         "results": results, "latency_ms": latency,
         "png": str(write_figure(cfg.png, merged, cfg)) if cfg.png else None,
-        "outcomes": cfg.outcomes or None,
+        "outcomes": cfg.outcomes or None, "rrd": cfg.rrd or None,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "controller": settings_record(make_controller("vcnode", params[:1], cfg)) if "vcnode" in cfg.controllers else None,
     }
+    if cfg.rrd:
+        from vcnode.recording.log_eval import record_cartpole_control_eval
+
+        episodes = {}
+        for key, m in merged.items():
+            idx = m["rec_index"]  # per-instance arrays are in instance order (chunks sorted above)
+            episodes[key] = {"index": idx, "state": m["rec_state"], "force": m["rec_force"], "cost": m["rec_cost"],
+                             "params": params[idx], "total_cost": m["cost"][idx], "swingup": m["swingup"][idx],
+                             "balance": m["balance"][idx], "inside": m["inside"][idx]}
+        record_cartpole_control_eval(cfg.rrd, result, episodes, system.param_names)
+    return result
 
 
 def write_figure(path: str | Path, merged: dict, cfg: CartPoleEvalConfig) -> Path:

@@ -21,9 +21,10 @@ ahead from the *true* previous state ``x[30+k]`` under ``u[30+k]`` (teacher forc
 identified once from the context. Open loop the errors compound over 30 steps; one step they do
 not, so the two can differ by an order of magnitude.
 
-Rows that need no training (pendulum families, :mod:`vcnode.evaluate.physics`): the known
-equations with the nominal parameters (no identification), and with ``3g/(2l)`` and
-``3/(m l²)`` fitted by least squares to the context's 30 transitions; both measures.
+Rows that need no training (pendulum and cart-pole families, :mod:`vcnode.evaluate.physics`):
+the known equations with the nominal parameters (no identification), and with their parameters
+fitted by least squares to the context's 30 transitions (pendulum: ``3g/(2l)`` and ``3/(m l²)``;
+cart-pole: ``g, m_cart, m_pole, l``, :mod:`vcnode.evaluate.physics_cartpole`); both measures.
 
 Latency: one identify call plus one 30-step predict call (normalised torch tensors,
 ``torch.no_grad``, float32, ``torch.get_num_threads()`` threads), at batch 1 and batch 256,
@@ -373,7 +374,7 @@ def run_identify_benchmark(
         entry["latency_ms"] = (measure_latency(runner, x, u, p, solvers, LATENCY_BATCHES, repeats)
                                if latency and main_rank else {})
         models[name] = entry
-    physics = ({name: both(*pred) for name, pred in physics_predictions(x, u).items()}
+    physics = ({name: both(*pred) for name, pred in physics_predictions(x, u, main.system).items()}
                if main.system in PHYSICS_FAMILIES else {})
     rows = {**models, **physics}
     rmse = {name: m["rmse"] for name, m in rows.items()}

@@ -19,10 +19,14 @@ from __future__ import annotations
 import numpy as np
 
 from vcnode.data.windows import CONTEXT, HORIZON
+from vcnode.evaluate import physics_cartpole
 from vcnode.systems.pendulum import DT, MAX_SPEED, MAX_TORQUE, Pendulum, theta_from_obs
 
-#: systems whose windows these rows can predict
-FAMILIES = ("pendulum", "mujoco-pendulum")
+#: pendulum systems whose windows these rows can predict
+PENDULUM_FAMILIES = ("pendulum", "mujoco-pendulum")
+#: every system with physics rows: the pendulum's here, the cart-pole's in
+#: :mod:`vcnode.evaluate.physics_cartpole`
+FAMILIES = PENDULUM_FAMILIES + physics_cartpole.FAMILIES
 
 
 def _state(x: np.ndarray) -> np.ndarray:
@@ -62,11 +66,15 @@ def predict(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[np.ndarra
     return np.stack(open_loop, axis=1), np.stack(one_step, axis=1)
 
 
-def physics_predictions(x: np.ndarray, u: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """``{"nominal equations": (open_loop, one_step), "least-squares fit": (...)}`` for pendulum
-    windows (see the module docstring)."""
+def physics_predictions(x: np.ndarray, u: np.ndarray,
+                        system: str = "pendulum") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{"nominal equations": (open_loop, one_step), "least-squares fit": (...)}`` for windows of
+    ``system`` (see the module docstring); the cart-pole families' are
+    :func:`vcnode.evaluate.physics_cartpole.physics_predictions`."""
+    if system in physics_cartpole.FAMILIES:
+        return physics_cartpole.physics_predictions(x, u)
     nominal = np.tile(Pendulum.nominal, (len(x), 1)).astype(np.float64)
     return {"nominal equations": predict(x, u, nominal), "least-squares fit": predict(x, u, fit_window(x, u))}
 
 
-__all__ = ["FAMILIES", "fit_window", "physics_predictions", "predict"]
+__all__ = ["FAMILIES", "PENDULUM_FAMILIES", "fit_window", "physics_predictions", "predict"]

@@ -8,6 +8,9 @@ evaluates: the evaluate modules hand over what they computed.
 Shapes and units (pendulum): θ in rad (the system's continuous angle), θ̇ in rad/s, τ in
 N·m, stage cost as Pendulum-v1 (θ² + 0.1 θ̇² + 0.001 τ², θ wrapped); ``T`` closed-loop steps;
 identification windows ``x (W, 61, dx)`` raw observations, predictions ``(W, 30, dx)``.
+The cart-pole's episodes (``evaluate control --system cartpole --rrd``): x in m, θ in rad
+(continuous, 0 upright), the force in N, the task's stage cost
+(``Σ wrap(θ)² + 0.1 x² + 0.01 θ̇² + 0.001 F²``).
 """
 
 from __future__ import annotations
@@ -101,18 +104,33 @@ def log_control_episode(rec: rr.RecordingStream, controller: str, start: str, in
     """One closed-loop episode on ``mpc_step``: states (T+1, 2) of (θ rad, θ̇ rad/s) at
     0..T, torques (T,) or (T, 1) N·m and stage costs (T,) at 0..T-1; ``outcome`` (e.g.
     instance parameters, return, success flags) as static values."""
+    states, torques, costs = _episode_arrays(states, torques, costs, 2, "an episode", "torques")
+    _log_episode(rec, controller, start, instance, dict(zip(L.EPISODE_QUANTITIES, (
+        states[:, 0], states[:, 1], torques, costs))), outcome)
+
+
+def _episode_arrays(states, actions, costs, state_dim: int, what: str, action_name: str):
+    """``states (T+1, state_dim)``, ``actions (T,)`` (from (T,) or (T, 1)) and ``costs (T,)`` as
+    float64, or ``ValueError`` naming ``what`` and the expected shapes."""
     states = np.asarray(states, dtype=np.float64)
-    torques = np.asarray(torques, dtype=np.float64)
+    actions = np.asarray(actions, dtype=np.float64)
     costs = np.asarray(costs, dtype=np.float64)
-    if torques.ndim == 2 and torques.shape[1] == 1:
-        torques = torques[:, 0]
+    if actions.ndim == 2 and actions.shape[1] == 1:
+        actions = actions[:, 0]
     T = len(costs)
-    if states.shape != (T + 1, 2) or costs.shape != (T,) or torques.shape != (T,):
-        raise ValueError(f"an episode needs states (T+1, 2), torques (T,) and costs (T,); got {states.shape}, "
-                         f"{torques.shape}, {costs.shape}")
-    for quantity, steps, values in (("theta", np.arange(T + 1), states[:, 0]), ("theta_dot", np.arange(T + 1), states[:, 1]),
-                                    ("torque", np.arange(T), torques), ("cost", np.arange(T), costs)):
-        log_scalars(rec, L.eval_episode(controller, start, instance, quantity), L.MPC_STEP, steps, values)
+    if states.shape != (T + 1, state_dim) or costs.shape != (T,) or actions.shape != (T,):
+        raise ValueError(f"{what} needs states (T+1, {state_dim}), {action_name} (T,) and costs (T,); got "
+                         f"{states.shape}, {actions.shape}, {costs.shape}")
+    return states, actions, costs
+
+
+def _log_episode(rec: rr.RecordingStream, controller: str, start: str, instance: int,
+                 series: Mapping[str, np.ndarray], outcome: Mapping[str, float | int | bool] | None) -> None:
+    """Each of ``series`` (quantity -> values at steps 0, 1, ...) on ``mpc_step`` under the
+    episode's path, and ``outcome`` as static values."""
+    for quantity, values in series.items():
+        log_scalars(rec, L.eval_episode(controller, start, instance, quantity), L.MPC_STEP, np.arange(len(values)),
+                    values)
     if outcome:
         rec.log(L.eval_episode(controller, start, instance, "outcome"), rr.AnyValues(**dict(outcome)), static=True)
 
@@ -126,12 +144,19 @@ def log_control_summary(rec: rr.RecordingStream, controller: str, start: str, me
 
 def control_table(result: Mapping[str, Any]) -> str:
     """Markdown table of ``result["results"]`` (start, controller, success rates, return)."""
-    lines = ["| start | controller | success cadm | success strict | return mean | return std | safe | n |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    return _results_table(result, [("success cadm", "success_cadm", ".3f"), ("success strict", "success_strict", ".3f"),
+                                   ("return mean", "return_mean", ".2f"), ("return std", "return_std", ".2f"),
+                                   ("safe", "safe_action_rate", ".3f"), ("n", "n", "")])
+
+
+def _results_table(result: Mapping[str, Any], columns: Sequence[tuple[str, str, str]]) -> str:
+    """Markdown table of ``result["results"]``, a row per start set and controller, then
+    ``columns`` as (header, metric key, format spec)."""
+    lines = ["| start | controller | " + " | ".join(header for header, _, _ in columns) + " |",
+             "| --- | --- | " + " | ".join("---:" for _ in columns) + " |"]
     for start, per in result["results"].items():
         for name, m in per.items():
-            lines.append(f"| {start} | {name} | {m['success_cadm']:.3f} | {m['success_strict']:.3f} | "
-                         f"{m['return_mean']:.2f} | {m['return_std']:.2f} | {m['safe_action_rate']:.3f} | {m['n']} |")
+            lines.append(f"| {start} | {name} | " + " | ".join(format(m[key], spec) for _, key, spec in columns) + " |")
     return "\n".join(lines)
 
 
@@ -144,33 +169,114 @@ def record_control_eval(path: str | Path, result: Mapping[str, Any],
     ``params (E, P)``, ``returns (E,)``, ``cadm (E,)``, ``strict (E,)`` (success flags; stored in
     each episode's ``outcome`` as ``return``, ``cadm``, ``strict``, ``instance`` and the
     parameters: Rerun keeps one type per value name, so not as ``success_*``). Returns the path."""
+    def log_one(rec: rr.RecordingStream, controller: str, start: str, ep: Mapping[str, np.ndarray], j: int,
+                outcome: dict[str, float | int | bool]) -> None:
+        outcome.update({"return": float(ep["returns"][j]), "cadm": bool(ep["cadm"][j]),
+                        "strict": bool(ep["strict"][j])})
+        log_control_episode(rec, controller, start, int(outcome["instance"]), ep["state"][j], ep["torque"][j],
+                            ep["cost"][j], outcome)
+
+    return _record_control(path, result, episodes, param_names, name="evaluate control",
+                           title="vcnode-app evaluate control", blueprint=build_eval_control_blueprint,
+                           table=control_table, log_episode=log_one)
+
+
+def _record_control(path: str | Path, result: Mapping[str, Any],
+                    episodes: Mapping[tuple[str, str], Mapping[str, np.ndarray]], param_names: Sequence[str], *,
+                    name: str, title: str, blueprint, table, log_episode) -> Path:
+    """What both control recordings do: open ``path`` with ``blueprint(starts, controllers,
+    recorded instances)``, log the config with ``table(result)`` under ``title``, each set's
+    metrics (None left out), and for the j-th episode of ``episodes[(start, controller)]``
+    ``log_episode(rec, controller, start, ep, j, outcome)``, ``outcome`` holding ``instance`` and
+    the instance's parameters named ``param_names``. Returns the path."""
     path = check_eval_path(path)
     starts = list(result["results"])
     controllers = list(dict.fromkeys(c for per in result["results"].values() for c in per))
     recorded = sorted({int(i) for ep in episodes.values() for i in np.asarray(ep["index"])})
-    rec = open_eval_recording(path, f"evaluate control {Path(str(result.get('model', ''))).name}",
-                              blueprint=build_eval_control_blueprint(starts, controllers, recorded))
+    rec = open_eval_recording(path, f"{name} {Path(str(result.get('model', ''))).name}",
+                              blueprint=blueprint(starts, controllers, recorded))
     try:
-        info = {k: v for k, v in result.items() if k not in ("results", "config")}
-        log_eval_info(rec, L.EVAL_CONTROL_INFO, L.EVAL_CONTROL_CONFIG, "vcnode-app evaluate control",
-                      {**result.get("config", {}), "wall_time_s": info.get("wall_time_s")}, control_table(result))
+        log_eval_info(rec, L.EVAL_CONTROL_INFO, L.EVAL_CONTROL_CONFIG, title,
+                      {**result.get("config", {}), "wall_time_s": result.get("wall_time_s")}, table(result))
         for start, per in result["results"].items():
             for controller, metrics in per.items():
-                log_control_summary(rec, controller, start, metrics)
+                log_control_summary(rec, controller, start, {k: v for k, v in metrics.items() if v is not None})
                 ep = episodes.get((start, controller))
-                if ep is None:
-                    continue
-                for j, instance in enumerate(np.asarray(ep["index"], dtype=np.int64)):
-                    outcome: dict[str, float | int | bool] = {"instance": int(instance),
-                                                              "return": float(ep["returns"][j]),
-                                                              "cadm": bool(ep["cadm"][j]),
-                                                              "strict": bool(ep["strict"][j])}
-                    outcome.update({name: float(v) for name, v in zip(param_names, ep["params"][j])})
-                    log_control_episode(rec, controller, start, int(instance), ep["state"][j], ep["torque"][j],
-                                        ep["cost"][j], outcome)
+                for j, instance in enumerate(np.asarray([] if ep is None else ep["index"], dtype=np.int64)):
+                    outcome: dict[str, float | int | bool] = {"instance": int(instance)}
+                    outcome.update({n: float(v) for n, v in zip(param_names, ep["params"][j])})
+                    log_episode(rec, controller, start, ep, j, outcome)
     finally:
         close_recording(rec)
     return path
+
+
+# -- control of the cart-pole ----------------------------------------------------------------------
+#: what each recorded cart-pole episode holds (under :func:`vcnode.recording.layout.eval_episode`):
+#: the cart's x (m), the pole's θ (rad, continuous, 0 upright), the force (N) and the stage cost
+CARTPOLE_EPISODE_QUANTITIES = ("x", "theta", "force", "cost")
+
+
+def log_cartpole_control_episode(rec: rr.RecordingStream, controller: str, start: str, instance: int, states,
+                                 forces, costs, outcome: Mapping[str, float | int | bool] | None = None) -> None:
+    """One closed-loop cart-pole episode on ``mpc_step``: states (T+1, 4) of (x m, ẋ m/s, θ rad,
+    θ̇ rad/s) at 0..T (x and θ logged), forces (T,) or (T, 1) N and stage costs (T,) at 0..T-1;
+    ``outcome`` (instance parameters, total cost, success flags) as static values."""
+    states, forces, costs = _episode_arrays(states, forces, costs, 4, "a cart-pole episode", "forces")
+    _log_episode(rec, controller, start, instance, dict(zip(CARTPOLE_EPISODE_QUANTITIES, (
+        states[:, 0], states[:, 2], forces, costs))), outcome)
+
+
+def cartpole_control_table(result: Mapping[str, Any]) -> str:
+    """Markdown table of a cart-pole ``result["results"]`` (start, controller, success rates, cost)."""
+    return _results_table(result, [("swing-up", "success_swingup", ".3f"), ("balance", "success_balance", ".3f"),
+                                   ("cost mean", "cost_mean", ".1f"), ("cost std", "cost_std", ".1f"),
+                                   ("off track", "left_track", ".3f"), ("safe", "safe_action_rate", ".3f"),
+                                   ("n", "n", "")])
+
+
+def build_eval_cartpole_blueprint(starts: Sequence[str], controllers: Sequence[str],
+                                  instances: Sequence[int]) -> Any:
+    """Layout of an ``evaluate control --system cartpole --rrd`` file, as the pendulum's
+    (:func:`vcnode.recording.blueprint.build_eval_control_blueprint`): the config and result
+    table on the left; on the right one tab per start set with, per controller, θ (rad) and the
+    cart's x (m) of the recorded episodes over ``mpc_step``."""
+    import rerun.blueprint as rrb
+
+    from vcnode.recording.blueprint import _eval_layout
+
+    tabs = []
+    for start in starts:
+        views = [
+            rrb.TimeSeriesView(name=f"{controller}: {label}", origin=L.eval_control_set(controller, start),
+                               contents=[L.eval_episode(controller, start, int(i), quantity) for i in instances],
+                               plot_legend=rrb.PlotLegend(visible=False))
+            for controller in controllers
+            for quantity, label in (("theta", "θ (rad, not wrapped: upright at multiples of 2π)"),
+                                    ("x", "cart x (m)"))
+        ]
+        tabs.append(rrb.Vertical(*views, name=f"{start} starts"))
+    return _eval_layout("Evaluation", L.EVAL_CONTROL_INFO, tabs, L.MPC_STEP)
+
+
+def record_cartpole_control_eval(path: str | Path, result: Mapping[str, Any],
+                                 episodes: Mapping[tuple[str, str], Mapping[str, np.ndarray]],
+                                 param_names: Sequence[str] = ("g", "m_cart", "m_pole", "l")) -> Path:
+    """Write a cart-pole control evaluation to ``path``: the config and summary table (static),
+    each set's metrics, and every episode handed over. ``episodes[(start, controller)]`` holds
+    ``index (E,)`` instance indices, ``state (E, T+1, 4)``, ``force (E, T)``, ``cost (E, T)``,
+    ``params (E, 4)``, ``total_cost (E,)``, ``swingup (E,)``, ``balance (E,)``, ``inside (E,)``
+    (stored in each episode's ``outcome`` with ``instance`` and the parameters). Returns the path."""
+    def log_one(rec: rr.RecordingStream, controller: str, start: str, ep: Mapping[str, np.ndarray], j: int,
+                outcome: dict[str, float | int | bool]) -> None:
+        outcome["total_cost"] = float(ep["total_cost"][j])
+        outcome.update({k: bool(ep[k][j]) for k in ("swingup", "balance", "inside")})
+        log_cartpole_control_episode(rec, controller, start, int(outcome["instance"]), ep["state"][j], ep["force"][j],
+                                     ep["cost"][j], outcome)
+
+    return _record_control(path, result, episodes, param_names, name="evaluate control cartpole",
+                           title="vcnode-app evaluate control --system cartpole",
+                           blueprint=build_eval_cartpole_blueprint, table=cartpole_control_table, log_episode=log_one)
 
 
 # -- identification ----------------------------------------------------------------------------
@@ -265,6 +371,7 @@ def record_identify_eval(path: str | Path, result: Mapping[str, Any], windows_x,
     return path
 
 
-__all__ = ["APP_ID", "check_eval_path", "control_table", "identify_table", "log_control_episode",
+__all__ = ["APP_ID", "CARTPOLE_EPISODE_QUANTITIES", "build_eval_cartpole_blueprint", "cartpole_control_table",
+           "check_eval_path", "control_table", "identify_table", "log_cartpole_control_episode", "log_control_episode",
            "log_control_summary", "log_eval_info", "log_identify_rmse", "log_identify_window", "open_eval_recording",
-           "record_control_eval", "record_identify_eval"]
+           "record_cartpole_control_eval", "record_control_eval", "record_identify_eval"]
