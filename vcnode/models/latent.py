@@ -15,10 +15,16 @@ Conventions (normalised units, latent size nz, action size du, period dt in seco
   matrix is just ``[[Δ, B, o], [0, 0, 0]]``; to first order ``A_d ≈ I + Δ = A``.
   ``A_d, B_d, o_d`` is the system MPC plans with, and its eigenvalues are those reported
   (``|λ| < 1`` is stable; ``λ = e^{μ dt}`` for each eigenvalue μ of F).
+
+:func:`zoh_discretise` (``torch.linalg.matrix_exp``) is what identification and prediction use.
+The training loss uses :func:`zoh_discretise_taylor`, the same matrices to float rounding by
+scaling and squaring a Taylor polynomial, because autograd through a few batched matrix products
+is several times cheaper than ``matrix_exp``'s backward (a matrix exponential of twice the size).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -84,13 +90,50 @@ def zoh_discretise(system: LatentSystem) -> DiscreteSystem:
 
     Differentiable; one (nz+du+1)² matrix exponential per batch element.
     """
+    return _zoh(system, torch.linalg.matrix_exp)
+
+
+def _zoh(system: LatentSystem, expm) -> DiscreteSystem:  # noqa: ANN001
     delta, b, o = system.delta, system.b, system.o
     batch, nz, du = b.shape[0], b.shape[1], b.shape[2]
     size = nz + du + 1
     top = torch.cat([delta, b, o.unsqueeze(-1)], dim=-1)  # (B, nz, size) == [F, G, c]·dt
     block = torch.cat([top, top.new_zeros(batch, size - nz, size)], dim=1)
-    expm = torch.linalg.matrix_exp(block)
-    return DiscreteSystem(expm[:, :nz, :nz], expm[:, :nz, nz : nz + du], expm[:, :nz, nz + du])
+    e = expm(block)
+    return DiscreteSystem(e[:, :nz, :nz], e[:, :nz, nz : nz + du], e[:, :nz, nz + du])
+
+
+#: Taylor degree m and the largest 1-norm θ after scaling, per dtype: θ^(m+1)/(m+1)! is below the
+#: dtype's unit roundoff (float32: 3.1e-8 < 6e-8; float64: 8e-18 < 1.1e-16). θ is large enough that
+#: a trained pendulum model's blocks (1-norms 1.5-2.3) need at most one squaring, whose rounding
+#: errors would add up.
+TAYLOR_DEGREE_THETA = {torch.float32: (12, 1.5), torch.float64: (18, 1.0)}
+
+
+def expm_taylor(X: torch.Tensor) -> torch.Tensor:
+    """``expm(X)`` for ``X (B, n, n)`` by scaling and squaring: ``X / 2^s`` with every 1-norm at
+    most θ (one s for the batch), its degree-m Taylor polynomial by Horner's rule, then s
+    squarings (:data:`TAYLOR_DEGREE_THETA`). Differentiable through its products; a batch that
+    is not finite goes to ``torch.linalg.matrix_exp``."""
+    degree, theta = TAYLOR_DEGREE_THETA.get(X.dtype, TAYLOR_DEGREE_THETA[torch.float64])
+    norm = float(X.detach().abs().sum(dim=-2).amax()) if X.numel() else 0.0
+    if not math.isfinite(norm):
+        return torch.linalg.matrix_exp(X)
+    squarings = max(0, math.ceil(math.log2(norm / theta))) if norm > theta else 0
+    Y = X / 2.0 ** squarings if squarings else X
+    eye = torch.eye(X.shape[-1], dtype=X.dtype, device=X.device)
+    P = eye + Y / degree
+    for k in range(degree - 1, 0, -1):
+        P = eye + torch.matmul(Y, P) / k
+    for _ in range(squarings):
+        P = torch.matmul(P, P)
+    return P
+
+
+def zoh_discretise_taylor(system: LatentSystem) -> DiscreteSystem:
+    """:func:`zoh_discretise` with :func:`expm_taylor` (the training loss's): equal to float
+    rounding, a cheaper backward."""
+    return _zoh(system, expm_taylor)
 
 
 def eigenvalues(A_d: torch.Tensor) -> torch.Tensor:

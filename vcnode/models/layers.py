@@ -1,9 +1,20 @@
-"""Network building blocks: the MLP and the bidirectional-LSTM dynamics encoder."""
+"""Network building blocks: the MLP and the bidirectional-LSTM dynamics encoder.
+
+:func:`train_forward` is the training path's MLP call: the same function as ``mlp(x)`` (to float32
+rounding), each Linear(+ReLU) one oneDNN kernel with its ReLU fused, and oneDNN's kernels for the
+backward too (:class:`_OneDNNLinear`). On this project's AMD CPU torch's default matrix products
+(MKL) run at half oneDNN's rate at a training batch's sizes (256 windows × 61 states × 128 units:
+``docs/experiments/2026-12-25-train-speed.md``). Anywhere else (a GPU, float64, no oneDNN) it is
+``mlp(x)``; inference keeps ``mlp(x)`` everywhere.
+"""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
+
+#: rows below which :func:`train_forward` keeps torch's own Linear (oneDNN pays off on large batches)
+ONEDNN_MIN_ROWS = 1024
 
 
 class MLP(nn.Sequential):
@@ -98,3 +109,64 @@ class DynamicsEncoder(nn.Module):
         summary = torch.cat([h_n[-2], h_n[-1]], dim=-1)  # last layer: forward, backward
         mean, logvar = self.to_stats(summary).chunk(2, dim=-1)
         return mean, logvar
+
+
+def _onednn_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, relu: bool) -> torch.Tensor:
+    """``x (M, in) @ weightᵀ (in, out) + bias``, ReLU fused when ``relu``, as one oneDNN kernel."""
+    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu" if relu else "none", [], "")
+
+
+class _OneDNNLinear(torch.autograd.Function):
+    """``relu?(x Wᵀ + b)`` for ``x (M, in)`` contiguous float32 on the CPU, forward and backward in
+    oneDNN: the input gradient ``g W`` by the same kernel, ``gᵀ x`` and ``Σ g`` by
+    ``mkldnn_linear_backward_weights``. ReLU'(0) = 0, as autograd's."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,  # noqa: ANN001
+                relu: bool) -> torch.Tensor:
+        y = _onednn_linear(x, weight, bias, relu)
+        ctx.relu = relu
+        ctx.save_for_backward(x, weight, y if relu else None)
+        return y
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):  # noqa: ANN001, ANN205
+        x, weight, y = ctx.saved_tensors
+        grad = grad.contiguous()
+        if ctx.relu:
+            grad = torch.ops.aten.threshold_backward(grad, y, 0.0)
+        grad_x = grad_w = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_x = _onednn_linear(grad, weight.t().contiguous(), None, False)
+        if ctx.needs_input_grad[1] or ctx.needs_input_grad[2]:
+            grad_w, grad_b = torch.ops.aten.mkldnn_linear_backward_weights(
+                grad.to_mkldnn(), x.to_mkldnn(), weight.detach().to_mkldnn(), True)
+        return grad_x, grad_w, grad_b, None
+
+
+def onednn_usable(x: torch.Tensor) -> bool:
+    """Whether :func:`train_forward` runs ``x`` through oneDNN: a float32 CPU tensor of at least
+    :data:`ONEDNN_MIN_ROWS` rows, with torch's oneDNN kernels available."""
+    return (x.device.type == "cpu" and x.dtype == torch.float32 and x.numel() >= ONEDNN_MIN_ROWS * x.shape[-1]
+            and torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise"))
+
+
+def train_forward(module: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``module(x)`` for ``x (..., in)``, through oneDNN for an :class:`MLP` (a
+    :class:`StateInclusiveEncoder` too) when :func:`onednn_usable`; any other module or input as
+    ``module(x)``. Same outputs and gradients up to float32 rounding."""
+    if not isinstance(module, MLP) or not onednn_usable(x):
+        return module(x)
+    lead = x.shape[:-1]
+    h = x.reshape(-1, x.shape[-1]).contiguous()
+    layers = list(module)
+    linears = layers[0::2]
+    if (not all(isinstance(m, nn.Linear) and m.bias is not None for m in linears)
+            or not all(type(m) is nn.ReLU for m in layers[1::2])):
+        return module(x)  # not the Linear/ReLU alternation this path knows
+    for i, lin in enumerate(linears):
+        h = _OneDNNLinear.apply(h, lin.weight, lin.bias, i < len(linears) - 1)
+    h = h.reshape(*lead, h.shape[-1])
+    if isinstance(module, StateInclusiveEncoder):
+        return torch.cat([x, h], dim=-1)
+    return h

@@ -5,6 +5,11 @@ through step T-1, each next input being the encoded true state before the start 
 out of the loss) or, after it, with probability ``teacher_forcing``. One decoder pass over T
 latents per window scores the prediction where the rollout runs (``recon``) and the encoded
 true state elsewhere (``autoencoder``). :func:`rollout_masks` is also used by the CNODE baseline.
+:func:`rollout_terms` is that scoring for masks drawn beforehand (VCNODETI draws them before it
+encodes, to skip the backward of the encodings no gradient reaches); it runs the recurrence as
+one autograd node (:func:`forced_recurrence_fused`; :func:`forced_recurrence` is the plain
+step-by-step autograd version, its reference) and the decoder through
+:func:`~vcnode.models.layers.train_forward`.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import torch
 
 from vcnode.models.latent import DiscreteSystem
+from vcnode.models.layers import train_forward
 from vcnode.models.solvers import matvec
 
 
@@ -47,6 +53,61 @@ def forced_recurrence(
     return torch.stack(preds, dim=1)
 
 
+class _ForcedRecurrence(torch.autograd.Function):
+    """:func:`forced_recurrence` with its backward written out (the adjoint recurrence), so that a
+    60-step rollout records one autograd node instead of a few hundred. Inputs ``A (B, n, n)``,
+    ``drive (B, T-1, n)`` (``B_d u_t + o_d``), ``z_true (B, T, n)``, ``use_true (B, T-1)`` bool;
+    output ``z_pred (B, T-1, n)``. Backward, with ``λ`` the gradient reaching the next state:
+    ``g_t = ∂z_pred_t + (1 − m_t) λ``, ``∂z_true_{t+1} = m_t λ``, ``λ ← Aᵀ g_t``, ``∂z_true_0 = λ``,
+    ``∂A = Σ_t g_t z_tᵀ``, ``∂drive_t = g_t``."""
+
+    @staticmethod
+    def forward(ctx, A: torch.Tensor, drive: torch.Tensor, z_true: torch.Tensor,  # noqa: ANN001, ANN205
+                use_true: torch.Tensor):
+        steps = drive.shape[1]
+        preds = torch.empty_like(drive)
+        inputs = torch.empty_like(drive)  # z_t, the state each step starts from
+        keep = use_true.unsqueeze(-1)
+        z = z_true[:, 0]
+        for t in range(steps):
+            inputs[:, t] = z
+            z_next = matvec(A, z) + drive[:, t]
+            preds[:, t] = z_next
+            z = torch.where(keep[:, t], z_true[:, t + 1], z_next)
+        ctx.save_for_backward(A, inputs, use_true)
+        ctx.z_shape = z_true.shape
+        return preds
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):  # noqa: ANN001, ANN205
+        A, inputs, use_true = ctx.saved_tensors
+        steps = inputs.shape[1]
+        keep = use_true.unsqueeze(-1)
+        grad_steps = torch.empty_like(inputs)
+        grad_z = grad.new_zeros(ctx.z_shape) if ctx.needs_input_grad[2] else None
+        A_t = A.transpose(1, 2)
+        lam = torch.zeros_like(inputs[:, 0])
+        for t in range(steps - 1, -1, -1):
+            if grad_z is not None:
+                grad_z[:, t + 1] = torch.where(keep[:, t], lam, 0.0)
+            g = grad[:, t] + torch.where(keep[:, t], 0.0, lam)
+            grad_steps[:, t] = g
+            lam = matvec(A_t, g)
+        if grad_z is not None:
+            grad_z[:, 0] = lam
+        grad_A = torch.bmm(grad_steps.transpose(1, 2), inputs) if ctx.needs_input_grad[0] else None
+        return grad_A, grad_steps if ctx.needs_input_grad[1] else None, grad_z, None
+
+
+def forced_recurrence_fused(
+    disc: DiscreteSystem, z_true: torch.Tensor, u: torch.Tensor, use_true: torch.Tensor
+) -> torch.Tensor:
+    """:func:`forced_recurrence` (same arguments, same result) as one autograd node
+    (:class:`_ForcedRecurrence`); the loss's recurrence."""
+    drive = torch.einsum("bij,bkj->bki", disc.B_d, u) + disc.o_d.unsqueeze(1)
+    return _ForcedRecurrence.apply(disc.A_d, drive, z_true, use_true)
+
+
 def latent_rollout_loss(
     disc: DiscreteSystem,
     z_true: torch.Tensor,
@@ -72,13 +133,28 @@ def latent_rollout_loss(
         ``autoencoder`` (MSE of dec(enc(x_t)) for t <= s) and ``latent`` (MSE of the predicted
         latents against the detached encodings on the rolled-out steps).
     """
-    batch, total, obs_dim = x.shape
+    batch, total, _ = x.shape
     predicted, use_true = rollout_masks(batch, context_len, total, teacher_forcing, generator, x.device)
-    z_pred = forced_recurrence(disc, z_true, u[:, : total - 1], use_true)  # (B, T-1, nz)
+    return rollout_terms(disc, z_true, x, u, decoder, predicted, use_true)
+
+
+def rollout_terms(
+    disc: DiscreteSystem,
+    z_true: torch.Tensor,
+    x: torch.Tensor,
+    u: torch.Tensor,
+    decoder: torch.nn.Module,
+    predicted: torch.Tensor,
+    use_true: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """:func:`latent_rollout_loss`'s terms for the masks ``predicted, use_true (B, T-1)`` of
+    :func:`rollout_masks`; the decoder runs through :func:`~vcnode.models.layers.train_forward`."""
+    batch, total, obs_dim = x.shape
+    z_pred = forced_recurrence_fused(disc, z_true, u[:, : total - 1], use_true)  # (B, T-1, nz)
 
     mask = predicted.unsqueeze(-1)
     z_dec = torch.cat([z_true[:, :1], torch.where(mask, z_pred, z_true[:, 1:])], dim=1)
-    sq_err = (decoder(z_dec) - x) ** 2  # (B, T, dx)
+    sq_err = (train_forward(decoder, z_dec) - x) ** 2  # (B, T, dx)
     w_pred = torch.cat([predicted.new_zeros(batch, 1), predicted], dim=1).to(x.dtype).unsqueeze(-1)
     recon = (sq_err * w_pred).sum() / (w_pred.sum() * obs_dim)
     autoencoder = (sq_err * (1.0 - w_pred)).sum() / ((1.0 - w_pred).sum() * obs_dim)

@@ -34,9 +34,9 @@ from vcnode.models.base import (
     check_window_inputs, identification_of, sample_embedding, standard_normal_kl,
 )
 from vcnode.models.config import VCNODETIConfig
-from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise
-from vcnode.models.layers import MLP, DynamicsEncoder, StateInclusiveEncoder, coordinate_decoder
-from vcnode.models.rollout_loss import latent_rollout_loss
+from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise_taylor
+from vcnode.models.layers import MLP, DynamicsEncoder, StateInclusiveEncoder, coordinate_decoder, train_forward
+from vcnode.models.rollout_loss import rollout_masks, rollout_terms
 from vcnode.models.solvers import rollout
 from vcnode.models.window_fit import window_fit, window_fit_dim
 
@@ -172,7 +172,7 @@ class VCNODETI(Model):
         - Context: the (noisy) encoded ``x[:, :N]`` with ``u[:, :N]`` -> q(d); one reparameterised d
           per window; ``kl`` = KL(q ‖ N(0, I)) summed over d, averaged over windows.
         - Rollout: per window a start ``s ~ U{0..N}`` (``generator``); the latent recurrence (ZOH,
-          the ``exact`` solver: one ``matrix_exp`` per window) runs from ``z_s = enc(x_s)`` through
+          the ``exact`` solver's matrices, by ``latent.zoh_discretise_taylor``) runs from ``z_s = enc(x_s)`` through
           step T-1; after the start each next latent is, with probability ``teacher_forcing``
           (per step and window), replaced by the encoded true state. Vectorised: before ``s``
           the true encodings are carried and masked out of the loss.
@@ -189,17 +189,24 @@ class VCNODETI(Model):
           the head reads it); added as ``param_weight·param``.
         - ``loss = recon + beta·kl + autoencoder_weight·autoencoder + latent_weight·latent``.
 
-        The rollout terms are :func:`vcnode.models.rollout_loss.latent_rollout_loss` (shared with
-        the oracle).
+        The rollout terms are :func:`vcnode.models.rollout_loss.rollout_terms` (shared with the
+        oracle). The draws (noise, embedding, masks) come first, in that order, so the encodings
+        that no gradient reaches (after the start and not teacher-forced: only the detached
+        ``latent`` term reads them) are computed without autograd (:meth:`_encode_for_loss`).
         """
         c = self.config
         n, total = c.context_len, c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
-        z_true = self.encoder(add_input_noise(x, noise_std, generator))  # (B, T, nz)
+        batch = x.shape[0]
+        noisy = add_input_noise(x, noise_std, generator)
+        stats = self.dynamics_encoder.to_stats.weight
+        eps = torch.randn((1, batch, c.embed_dim), generator=generator, dtype=stats.dtype, device=stats.device)
+        predicted, use_true = rollout_masks(batch, n, total, teacher_forcing, generator, x.device)
+        z_true = self._encode_for_loss(noisy, use_true)  # (B, T, nz)
         mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n], x[:, :n])
-        d = sample_embedding(mean, logvar, 1, generator)[0]
-        disc = zoh_discretise(self.system(d))
-        terms = latent_rollout_loss(disc, z_true, x, u, self.decoder, n, teacher_forcing, generator)
+        d = (mean + torch.exp(0.5 * logvar) * eps)[0]  # sample_embedding(mean, logvar, 1, generator) on eps
+        disc = zoh_discretise_taylor(self.system(d))
+        terms = rollout_terms(disc, z_true, x, u, self.decoder, predicted, use_true)
         recon, autoencoder, latent = terms["recon"], terms["autoencoder"], terms["latent"]
         kl = standard_normal_kl(mean, logvar)
         loss = recon + c.beta * kl + c.autoencoder_weight * autoencoder + c.latent_weight * latent
@@ -208,6 +215,24 @@ class VCNODETI(Model):
             out["param"] = self.param_error(d, params)
             out["loss"] = loss + c.param_weight * out["param"]
         return out
+
+    def _encode_for_loss(self, x: torch.Tensor, use_true: torch.Tensor) -> torch.Tensor:
+        """``enc(x (B, T, dx)) -> (B, T, nz)`` for the loss, given its teacher-forcing mask
+        ``use_true (B, T-1)``: the states a gradient reaches (the context, the start and before
+        it, the forced ones: ``use_true[:, t-1]``) through autograd, the others without it."""
+        n = self.config.context_len
+        batch, total, dx = x.shape
+        needed = torch.ones(batch, total, dtype=torch.bool, device=x.device)
+        needed[:, 1:] = use_true
+        needed[:, :n] = True
+        if not torch.is_grad_enabled() or bool(needed.all()):
+            return train_forward(self.encoder, x)
+        flat, need = x.reshape(batch * total, dx), needed.reshape(-1)
+        keep, rest = need.nonzero().squeeze(1), (~need).nonzero().squeeze(1)
+        with torch.no_grad():
+            z = flat.new_empty(batch * total, self.config.latent_dim)
+            z[rest] = train_forward(self.encoder, flat[rest])
+        return z.index_put((keep,), train_forward(self.encoder, flat[keep])).reshape(batch, total, -1)
 
     @property
     def trains_on_params(self) -> bool:

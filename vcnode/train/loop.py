@@ -48,6 +48,7 @@ from vcnode.data.windows import CONTEXT, HORIZON
 from vcnode.models.base import Model
 from vcnode.models.checkpoint import load_checkpoint, save_checkpoint
 from vcnode.models.registry import MODEL_KINDS
+from vcnode.train.allocator import keep_freed_memory
 from vcnode.train.config import TrainConfig
 from vcnode.train.data import TrainData, draw_windows, fixed_windows, load_training_data, sample_from
 from vcnode.train.distributed import (Dist, all_reduce, barrier, is_lost_peer, lost_rank, my_parts, part_generator,
@@ -430,6 +431,8 @@ def train(
     config = _resolve_parts(config, dist, saved is not None, say)
 
     torch.set_num_threads(max(1, min(2, config.threads)))
+    if device.type == "cpu":
+        keep_freed_memory()  # the step's large temporaries reuse warm pages (allocator.py)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
     base = _init_checkpoint(config) if saved is None and config.init_from else None
