@@ -8,7 +8,7 @@ import torch
 
 from vcnode.models.config import VCNODETIConfig
 from vcnode.models.vcnodeti import VCNODETI
-from vcnode.models.window_fit import window_fit, window_fit_dim
+from vcnode.models.window_fit import no_information, window_fit, window_fit_dim
 from vcnode.systems import get_system
 
 torch.set_num_threads(1)
@@ -62,8 +62,9 @@ def test_a_window_that_does_not_move_gives_finite_features_that_say_so():
     f = window_fit(x, u, 0.05)
     assert torch.all(torch.isfinite(f)) and torch.allclose(f[:, :15], torch.zeros(1, 15))
     assert torch.all(f[:, 15:] < np.log(2e-6))  # log-variances at the ridge
-    with pytest.raises(ValueError, match="at least 2"):
-        window_fit(x[:, :1], u[:, :1], 0.05)
+    assert torch.equal(window_fit(x[:, :1], u[:, :1], 0.05), no_information(1, 3, 1, like=x))
+    with pytest.raises(ValueError, match="at least 1 step"):
+        window_fit(x[:, :0], u[:, :0], 0.05)
 
 
 def test_the_option_starts_neutral_and_learns_through_its_own_path():

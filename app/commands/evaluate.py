@@ -3,7 +3,8 @@
 
 Example: ``vcnode-app evaluate identify --model assets/models/mujoco-pendulum-vcnodeti
 --episodes 1000 --seed 12345 --json [--rrd FILE]``; JSON keys in :mod:`vcnode.evaluate.identify`;
-``--rrd`` records the RMSE tables and ``--rrd-windows`` windows (``/eval/identify`` in
+``--context 1,2,5,10,20,30`` adds a table (JSON ``by_context``) of both RMSEs and the posterior
+width per model and window length K; ``--rrd`` records the RMSE tables and ``--rrd-windows`` windows (``/eval/identify`` in
 :mod:`vcnode.recording.layout`). Both subcommands also run as the ranks of a ``torchrun`` job
 (``torchrun --standalone --nproc-per-node N -m app.cli evaluate identify ...``): the ranks share
 the work and rank 0 prints the merged result. Bad arguments print one ``error: --option: ...``
@@ -17,6 +18,14 @@ import json
 from typing import Optional
 
 import typer
+
+
+def _context_length(text: str) -> int:
+    """One K of ``--context``: a decimal integer (range checked by ``check_contexts``)."""
+    text = text.strip()
+    if not text.lstrip("-").isdigit():
+        raise ValueError(f"context length {text!r} is not an integer (give K from 1 to 30, comma-separated)")
+    return int(text)
 
 
 def register(cli: typer.Typer) -> None:
@@ -35,13 +44,18 @@ def register(cli: typer.Typer) -> None:
         latency: bool = typer.Option(True, "--latency/--no-latency", help="Time identify + 30-step predict."),
         rrd: Optional[str] = typer.Option(None, "--rrd", help="Write a Rerun recording (.rrd): RMSE tables and a few windows."),
         rrd_windows: int = typer.Option(4, min=0, help="Windows recorded with --rrd (truth and every model's prediction)."),
+        context: Optional[str] = typer.Option(None, "--context", help="Also identify from the last K steps of each "
+                                              "window's 30-step context, for each K of a comma-separated list "
+                                              "(1 to 30, e.g. 1,2,5,10,20,30): both RMSEs and the posterior width "
+                                              "per model and K (JSON: by_context)."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """RMSE of 30-step predictions after identifying on 30 steps, and latency per solver."""
         import torch
 
         torch.set_num_threads(1)
-        from vcnode.evaluate.identify import ASSETS_MODELS, BenchmarkError, format_table, run_identify_benchmark
+        from vcnode.evaluate.identify import (ASSETS_MODELS, BenchmarkError, format_context_table, format_table,
+                                              run_identify_benchmark)
         from vcnode.models.checkpoint import CheckpointError
         from vcnode.recording.log_eval import check_eval_path
         from vcnode.recording.session import RecordingError
@@ -55,6 +69,14 @@ def register(cli: typer.Typer) -> None:
                 check_eval_path(rrd)
             except RecordingError as exc:
                 bad_argument(str(exc), "--rrd")
+        contexts = None
+        if context is not None:
+            from vcnode.evaluate.identify import check_contexts
+
+            try:
+                contexts = check_contexts([_context_length(s) for s in context.split(",")])
+            except (BenchmarkError, ValueError) as exc:
+                bad_argument(str(exc), "--context")
         if models_dir is not None and not Path(models_dir).is_dir():
             bad_argument(f"{models_dir}: folder not found", "--models-dir")
         names = [s.strip() for s in baselines.split(",") if s.strip()]
@@ -71,7 +93,7 @@ def register(cli: typer.Typer) -> None:
         try:
             result = run_identify_benchmark(model, episodes, seed, select, models_dir or ASSETS_MODELS,
                                             [s.strip() for s in solvers.split(",") if s.strip()], latency,
-                                            rrd=rrd, rrd_windows=rrd_windows, dist=dist)
+                                            rrd=rrd, rrd_windows=rrd_windows, dist=dist, contexts=contexts)
         except (BenchmarkError, CheckpointError) as exc:
             # the benchmark checks its inputs before it runs: what it refuses is an argument
             bad_argument(str(exc), option_in(str(exc), {"episodes": "--episodes", "seed": "--seed",
@@ -85,6 +107,8 @@ def register(cli: typer.Typer) -> None:
         if result is None:  # another rank than 0: rank 0 prints the merged result
             return
         text = json.dumps(result, indent=2) if as_json else format_table(result)
+        if "by_context" in result and not as_json:
+            text += "\n\n" + format_context_table(result)
         if result.get("rrd") and not as_json:
             text += f"\nrecording: {result['rrd']}"
         typer.echo(text)

@@ -83,6 +83,10 @@ def register(cli: typer.Typer) -> None:
                                                        "the latent contains the observation, z = [x, ψ(x)], decoded "
                                                        "exactly (no reconstruction floor) [default: off, the paper's "
                                                        "MLP decoder]."),
+        random_context: bool = typer.Option(False, "--random-context", help="VCNODETI: each batch identifies from "
+                                            "the last K steps of its 30-step context, K drawn uniformly from 1..30 "
+                                            "per batch (seeded), so the model also identifies from short windows "
+                                            "[default: off, always all 30]; allowed with --init-from."),
         threads: int = typer.Option(1, help="torch threads per process (1 is fastest on a loaded 2-core machine)."),
         init_from: Optional[str] = typer.Option(None, "--init-from", help="Fine-tune the checkpoint in this directory "
                                                 "(same kind; its normalisation; lr 3e-4 and no teacher forcing unless set)."),
@@ -114,7 +118,7 @@ def register(cli: typer.Typer) -> None:
             config = build_config(system, model, epochs=epochs, steps_per_epoch=steps_per_epoch, minutes=minutes,
                                   seed=seed, batch_size=batch_size, batch_parts=batch_parts, lr=lr,
                                   latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq,
-                                  state_inclusive=state_inclusive,
+                                  state_inclusive=state_inclusive, random_context=random_context,
                                   threads=threads, init_from=init_from, keep_every=keep_every, resume=resume)
             # the output and inputs, before any work: nothing is written for a bad argument
             check_paths(data, out, system, resume=resume, init_from=init_from, verify=True)
@@ -137,7 +141,7 @@ def register(cli: typer.Typer) -> None:
                 system=system, model=model, data=data, out=out, epochs=epochs, steps_per_epoch=steps_per_epoch,
                 minutes=minutes, seed=seed, batch_size=batch_size, batch_parts=batch_parts, lr=lr,
                 latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq, threads=threads,
-                state_inclusive=state_inclusive, init_from=init_from, keep_every=keep_every, resume=resume, progress=progress,
+                state_inclusive=state_inclusive, random_context=random_context or None, init_from=init_from, keep_every=keep_every, resume=resume, progress=progress,
                 verify=False,  # checked above
                 device=device, timeout=timeout))
             _launch(nproc, forwarded, threads)

@@ -50,6 +50,12 @@ JSON keys (:func:`run_identify_benchmark` returns this dict; ``--json`` prints i
   first ``rrd_windows`` windows, truth and every model's prediction per feature (paths in
   :mod:`vcnode.recording.layout`, ``/eval/identify``)
 
+- ``by_context`` and ``measure_by_context`` (only with ``contexts=``, ``--context K[,K...]``):
+  ``{"K": {name: {"rmse", "rmse_one_step", "posterior_std"}}}`` for every model and physics row,
+  each identified from the last K steps of the same windows' contexts (:func:`by_context`);
+  at K = 30 the models' figures are those of ``rmse``/``rmse_one_step``; the physics fit at K = 30
+  reads 29 transitions (the K-step window's), the default physics row 30
+
 Model names are the checkpoint folder names (e.g. ``mujoco-pendulum-vcnodeti``).
 
 Under ``torchrun`` (``dist=``) the ranks split the windows' predictions and merge them; the JSON
@@ -90,6 +96,10 @@ MEASURE = ("RMSE of the 30 predicted observations x[31:61] from x[30] and u[30:6
            "observation features, 30 steps and all windows; posterior mean, exact (ZOH) solver")
 MEASURE_ONE_STEP = ("the same, but each of the 30 steps predicted one step from the true previous state "
                     "x[30+k] under u[30+k] (teacher forced)")
+MEASURE_BY_CONTEXT = ("per window length K: both RMSEs with the system identified from the last K context steps "
+                      "x[30-K:30], u[30-K:30] (the physics fit from their K-1 transitions; fewer than two: the "
+                      "nominal parameters), and posterior_std, the mean over windows of the embedding's posterior "
+                      "std averaged over its dimensions (cnode-vae: its q(z_0); null without a posterior)")
 
 
 class BenchmarkError(ValueError):
@@ -210,21 +220,25 @@ class _Runner:
                                   ut[:, CONTEXT:CONTEXT + HORIZON], samples=0, solver=solver, **kw)[0]
 
     @torch.no_grad()
-    def predict_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 256) -> np.ndarray:
-        """Raw predictions of ``x[:, 31:61]``, (W, 30, dx)."""
-        out = []
+    def predict_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 256,
+                    context: int = CONTEXT) -> np.ndarray:
+        """Raw predictions of ``x[:, 31:61]``, (W, 30, dx), identified from the last ``context`` steps
+        of the context, ``x[:, 30-K:30], u[:, 30-K:30]``."""
+        out, lo_ctx = [], CONTEXT - context
         for lo in range(0, len(x), chunk):
             xt, ut, kw = self.tensors(x[lo:lo + chunk], u[lo:lo + chunk], p[lo:lo + chunk])
-            pred = self.model.predict(xt[:, :CONTEXT], ut[:, :CONTEXT], xt[:, CONTEXT],
+            pred = self.model.predict(xt[:, lo_ctx:CONTEXT], ut[:, lo_ctx:CONTEXT], xt[:, CONTEXT],
                                       ut[:, CONTEXT:CONTEXT + HORIZON], samples=0, solver="exact", **kw)[0]
             out.append(self.x_norm.inverse(pred.double().numpy()))
         return np.concatenate(out)
 
     @torch.no_grad()
-    def predict_one_step_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 64) -> np.ndarray:
+    def predict_one_step_raw(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 64,
+                             context: int = CONTEXT) -> np.ndarray:
         """Raw one-step predictions of ``x[:, 31:61]``, (W, 30, dx): each from the true previous
-        state ``x[:, 30 + k]`` under ``u[:, 30 + k]``, with the system identified from the context."""
-        out = []
+        state ``x[:, 30 + k]`` under ``u[:, 30 + k]``, with the system identified from the context
+        (its last ``context`` steps)."""
+        out, lo_ctx = [], CONTEXT - context
         for lo in range(0, len(x), chunk):
             xt, ut, kw = self.tensors(x[lo:lo + chunk], u[lo:lo + chunk], p[lo:lo + chunk])
             b = len(xt)
@@ -232,9 +246,25 @@ class _Runner:
             kw = {k: rep(v) for k, v in kw.items()}
             x0 = xt[:, CONTEXT:CONTEXT + HORIZON].reshape(b * HORIZON, -1)
             u1 = ut[:, CONTEXT:CONTEXT + HORIZON].reshape(b * HORIZON, 1, -1)
-            pred = self.model.predict(rep(xt[:, :CONTEXT]), rep(ut[:, :CONTEXT]), x0, u1, samples=0,
+            pred = self.model.predict(rep(xt[:, lo_ctx:CONTEXT]), rep(ut[:, lo_ctx:CONTEXT]), x0, u1, samples=0,
                                       solver="exact", **kw)[0]  # (b·30, 1, dx)
             out.append(self.x_norm.inverse(pred.double().numpy()).reshape(b, HORIZON, -1))
+        return np.concatenate(out)
+
+    @torch.no_grad()
+    def posterior_std(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, chunk: int = 256,
+                      context: int = CONTEXT) -> np.ndarray:
+        """Per window the embedding's posterior std averaged over its dimensions, ``(W, 1)``, from
+        ``identify`` on the last ``context`` context steps; NaN where the model has no posterior
+        (no embedding, E = 0, or the oracle's point mass, a log-variance of -inf)."""
+        out, lo_ctx = [], CONTEXT - context
+        for lo in range(0, len(x), chunk):
+            xt, ut, kw = self.tensors(x[lo:lo + chunk], u[lo:lo + chunk], p[lo:lo + chunk])
+            logvar = self.model.identify(xt[:, lo_ctx:CONTEXT], ut[:, lo_ctx:CONTEXT], **kw).d_logvar.double()
+            if logvar.shape[-1] == 0 or bool(torch.isneginf(logvar).all()):
+                out.append(np.full((len(xt), 1), np.nan))
+            else:
+                out.append(torch.exp(0.5 * logvar).mean(dim=-1, keepdim=True).numpy())
         return np.concatenate(out)
 
 
@@ -282,6 +312,54 @@ def measure_latency(runner: _Runner, x: np.ndarray, u: np.ndarray, p: np.ndarray
     return out
 
 
+def check_contexts(contexts: Sequence[int]) -> list[int]:
+    """The window lengths K of ``contexts`` (each an integer in 1..30, duplicates dropped, order kept);
+    :class:`BenchmarkError` naming ``context`` otherwise."""
+    out: list[int] = []
+    for k in contexts:
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= int(k) <= CONTEXT:
+            raise BenchmarkError(f"context length {k!r} must be an integer from 1 to {CONTEXT}")
+        if int(k) not in out:
+            out.append(int(k))
+    if not out:
+        raise BenchmarkError(f"give at least one context length (1 to {CONTEXT})")
+    return out
+
+
+def by_context(runners: dict[str, _Runner], x: np.ndarray, u: np.ndarray, p: np.ndarray, contexts: Sequence[int],
+               system: str | None, target_n: np.ndarray, features: list[str], dist: Any = None) -> dict[str, Any]:
+    """``{str(K): {name: {"rmse", "rmse_one_step", "posterior_std"}}}`` (:data:`MEASURE_BY_CONTEXT`):
+    per window length K every model identifies from ``x[:, 30-K:30], u[:, 30-K:30]`` and predicts
+    ``x[:, 31:61]`` from ``x[:, 30]`` (open loop and one step, in the main model's units as the
+    default rows, so K = 30 gives their figures); the physics rows fit the same K-step window
+    (:mod:`vcnode.evaluate.physics`). ``rmse_one_step`` is None for a model that cannot start from a
+    true state, ``posterior_std`` None for a row without a posterior."""
+    from functools import partial
+
+    def rmse(raw_n: np.ndarray) -> float:
+        return rmse_report(raw_n, target_n, features)["rmse"]
+
+    ref = next(iter(runners.values()))
+    out: dict[str, Any] = {}
+    for k in contexts:
+        rows: dict[str, Any] = {}
+        for name, runner in runners.items():
+            open_raw = _on_ranks(partial(runner.predict_raw, context=k), x, u, p, dist)
+            one = None
+            if getattr(runner.model, "predicts_from_x0", True):
+                one_raw = _on_ranks(partial(runner.predict_one_step_raw, context=k), x, u, p, dist)
+                one = rmse(ref.x_norm.transform(one_raw))
+            std = _on_ranks(partial(runner.posterior_std, context=k), x, u, p, dist)
+            rows[name] = dict(rmse=rmse(ref.x_norm.transform(open_raw)), rmse_one_step=one,
+                              posterior_std=None if np.isnan(std).all() else float(std.mean()))
+        if system in PHYSICS_FAMILIES:
+            for name, (open_raw, one_raw) in physics_predictions(x, u, system, context=k).items():
+                rows[name] = dict(rmse=rmse(ref.x_norm.transform(open_raw)),
+                                  rmse_one_step=rmse(ref.x_norm.transform(one_raw)), posterior_std=None)
+        out[str(k)] = rows
+    return out
+
+
 #: windows per shard of a ``torchrun`` job: a multiple of the prediction chunks (256 and 64), so every
 #: window is predicted in the same batch as in one process and the sums are the same to the bit
 SHARD_WINDOWS = 256
@@ -313,6 +391,7 @@ def run_identify_benchmark(
     rrd: str | Path | None = None,
     rrd_windows: int = 4,
     dist: Any = None,
+    contexts: Sequence[int] | None = None,
 ) -> dict[str, Any] | None:
     """Run the benchmark of the module docstring for checkpoint ``model`` and the baselines found
     under ``models_dir`` (``baselines``: kinds/folder names to keep; None = all; [] = none).
@@ -321,6 +400,8 @@ def run_identify_benchmark(
     ranks share the predictions (:data:`SHARD_WINDOWS` windows at a time) and rank 0 alone times
     the latencies, writes ``rrd`` and returns the result (the same as one process's but for the
     timings); the other ranks return None.
+    ``contexts``: window lengths K (each 1..30) for ``by_context`` (see :func:`by_context`); None:
+    the default result alone.
     Raises :class:`BenchmarkError` or ``CheckpointError`` with one readable message."""
     main_rank = dist is None or dist.is_main
     t_start = time.perf_counter()
@@ -338,6 +419,7 @@ def run_identify_benchmark(
         raise BenchmarkError(f"episodes must be a positive integer, got {episodes!r}")
     if seed < 0:
         raise BenchmarkError(f"seed must be non-negative, got {seed}")
+    contexts = None if contexts is None else check_contexts(contexts)
     bad = sorted(set(solvers) - set(SOLVERS))
     if bad:
         raise BenchmarkError(f"unknown solver(s) {bad}; choose from {', '.join(SOLVERS)}")
@@ -360,9 +442,11 @@ def run_identify_benchmark(
     models: dict[str, Any] = {}
     keep = min(len(x), rrd_windows) if rrd is not None else 0
     recorded: dict[str, np.ndarray] = {}
+    runners: dict[str, _Runner] = {}
     for folder, loaded in [(main_dir, main)] + [(f, load_checkpoint(f)) for f in others]:
         runner = ref if loaded is main else _Runner(loaded)
         name = folder.name if folder.name not in ("best", "last") else f"{folder.parent.name}/{folder.name}"
+        runners[name] = runner
         pred_raw = _on_ranks(runner.predict_raw, x, u, p, dist)
         recorded[name] = pred_raw[:keep]
         if getattr(runner.model, "predicts_from_x0", True):
@@ -387,6 +471,10 @@ def run_identify_benchmark(
                   measure_one_step=MEASURE_ONE_STEP, data=used, rmse=rmse, rmse_one_step=rmse_one,
                   models=models, physics=physics, hold_rmse=hold, threads=torch.get_num_threads(), torch=torch.__version__,
                   wall_time_s=round(time.perf_counter() - t_start, 2), rrd=None if rrd is None else str(rrd))
+    if contexts is not None:
+        result["by_context"] = by_context(runners, x, u, p, contexts, main.system, target_n, features, dist)
+        result["measure_by_context"] = MEASURE_BY_CONTEXT
+        result["wall_time_s"] = round(time.perf_counter() - t_start, 2)
     if not main_rank:
         return None
     if rrd is not None:
@@ -433,6 +521,24 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["ASSETS_MODELS", "BenchmarkError", "LATENCY_BATCHES", "MEASURE", "SOLVERS", "discover_baselines",
-           "format_table", "heldout_windows", "measure_latency", "resolve_checkpoint", "rmse_report",
+def format_context_table(result: dict[str, Any]) -> str:
+    """A plain-text table of ``result["by_context"]``: one row per (model or physics row, K)."""
+    kinds = {name: m["kind"] for name, m in result["models"].items()}
+    lines = [f"by window length K (identified from x[30-K:30], u[30-K:30]; the same {result['episodes']} windows): "
+             "RMSE in min-max units, 30 steps open loop and one step; posterior std of the embedding, mean "
+             "over its dimensions and the windows",
+             f"{'model':<34} {'kind':<10} {'K':>3} {'RMSE 30':>9} {'1-step':>9} {'post. std':>9}"]
+    rows: dict[str, list[str]] = {}
+    for k, by_name in result["by_context"].items():
+        for name, m in by_name.items():
+            rows.setdefault(name, []).append(
+                f"{name:<34} {kinds.get(name, 'physics'):<10} {k:>3} {_num(m['rmse'])} {_num(m['rmse_one_step'])} "
+                f"{_num(m['posterior_std'])}")
+    for name_rows in rows.values():
+        lines.extend(name_rows)
+    return "\n".join(lines)
+
+
+__all__ = ["ASSETS_MODELS", "BenchmarkError", "LATENCY_BATCHES", "MEASURE", "MEASURE_BY_CONTEXT", "SOLVERS",
+           "by_context", "check_contexts", "discover_baselines", "format_context_table", "format_table", "heldout_windows", "measure_latency", "resolve_checkpoint", "rmse_report",
            "run_identify_benchmark"]

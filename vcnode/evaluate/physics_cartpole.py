@@ -21,6 +21,11 @@ is not finite, or gives a parameter outside the MuJoCo cart-pole's allowed range
 (:data:`vcnode.systems.mujoco_cartpole.PARAM_RANGES`, which holds every positive physical
 value worth simulating) or a near-singular normal matrix, falls back to the nominal parameters.
 
+Shorter windows (``context=K``): the fit reads the K-step window the models get,
+``x[30-K:30], u[30-K:30]``, its K − 1 transitions (:func:`window_steps`; the default rows also use
+the transition into x[30]); fewer than two transitions cannot determine either 2 × 2 problem, so
+K ≤ 2 falls back to the nominal parameters.
+
 Windows are raw: ``x (W, 61, 5)`` as ``(x, ẋ, cos θ, sin θ, θ̇)``, ``u (W, 61, 1)`` the applied
 force in N; the two measures are those of :mod:`vcnode.evaluate.physics`.
 """
@@ -53,17 +58,32 @@ def _solve2(features: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.nd
     return coef, ok
 
 
-def fit_window(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+def window_steps(context: int | None) -> tuple[int, int]:
+    """The observations ``x[:, lo:hi]`` a window's fit reads (their ``hi − lo − 1`` transitions; both
+    physics modules): ``(0, 31)`` for ``context=None`` (the context and the transition into x[30]),
+    ``(30 − K, 30)`` for ``context=K`` in 1..30 (else ``ValueError``)."""
+    if context is None:
+        return 0, CONTEXT + 1
+    if not 1 <= int(context) <= CONTEXT:
+        raise ValueError(f"context K = {context} must be within 1..{CONTEXT}")
+    return CONTEXT - int(context), CONTEXT
+
+
+def fit_window(x: np.ndarray, u: np.ndarray, context: int | None = None) -> np.ndarray:
     """``(g, m_cart, m_pole, l) (W, 4)`` fitted to the context transitions ``x[:, :31]``,
-    ``u[:, :30]`` (see the module docstring); nominal where the fit is invalid."""
+    ``u[:, :30]``, or with ``context=K`` to the K − 1 of ``x[:, 30-K:30]`` (see the module
+    docstring); nominal where the fit is invalid."""
     from vcnode.systems.mujoco_cartpole import PARAM_NAMES, PARAM_RANGES  # imports mujoco: only when fitting
 
     x = np.asarray(x, dtype=np.float64)
-    ctx = x[:, :CONTEXT + 1]
+    lo, hi = window_steps(context)
+    if hi - lo - 1 < 2:  # too few transitions to fit: the nominal parameters
+        return np.tile(CartPole.nominal, (len(x), 1)).astype(np.float64)
+    ctx = x[:, lo:hi]
     x_acc = (ctx[:, 1:, 1] - ctx[:, :-1, 1]) / TAU  # (W, 30)
     th_acc = (ctx[:, 1:, 4] - ctx[:, :-1, 4]) / TAU
     cos, sin, th_dot = ctx[:, :-1, 2], ctx[:, :-1, 3], ctx[:, :-1, 4]
-    force = np.clip(np.asarray(u, dtype=np.float64)[:, :CONTEXT, 0], -MAX_FORCE, MAX_FORCE)
+    force = np.clip(np.asarray(u, dtype=np.float64)[:, lo:hi - 1, 0], -MAX_FORCE, MAX_FORCE)
 
     pole_coef, pole_ok = _solve2(np.stack([sin, -cos * x_acc], axis=-1), 4.0 / 3.0 * th_acc)
     cart_coef, cart_ok = _solve2(np.stack([x_acc, cos * th_acc - th_dot**2 * sin], axis=-1), force)
@@ -94,11 +114,13 @@ def predict(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[np.ndarra
     return np.stack(open_loop, axis=1), np.stack(one_step, axis=1)
 
 
-def physics_predictions(x: np.ndarray, u: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def physics_predictions(x: np.ndarray, u: np.ndarray,
+                        context: int | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{"nominal equations": (open_loop, one_step), "least-squares fit": (...)}`` for cart-pole
-    windows (see the module docstring)."""
+    windows (see the module docstring; ``context=K``: the fit from the K-step window)."""
     nominal = np.tile(CartPole.nominal, (len(x), 1)).astype(np.float64)
-    return {"nominal equations": predict(x, u, nominal), "least-squares fit": predict(x, u, fit_window(x, u))}
+    return {"nominal equations": predict(x, u, nominal),
+            "least-squares fit": predict(x, u, fit_window(x, u, context))}
 
 
-__all__ = ["FAMILIES", "MIN_RCOND", "fit_window", "physics_predictions", "predict"]
+__all__ = ["FAMILIES", "MIN_RCOND", "fit_window", "physics_predictions", "predict", "window_steps"]

@@ -9,7 +9,7 @@ and implement ``identify``, ``predict`` and ``training_loss``. Every config has 
 ``encode``/``decode`` (used by MPC and ``Predictor``).
 
 Shared by the models: :class:`SavedConfig` (``to_dict``/``from_dict`` of a config dataclass),
-the input checks :func:`check_window_inputs`, :func:`check_future_inputs`, :func:`check_window`,
+the input checks :func:`check_window_inputs`, :func:`check_context_steps`, :func:`check_future_inputs`, :func:`check_window`,
 :func:`identification_of`, :func:`sample_embedding`, :func:`add_input_noise` and
 :func:`standard_normal_kl`.
 
@@ -121,14 +121,27 @@ class Model(nn.Module, ABC):
         raise NotImplementedError(f"model kind {self.kind!r} has no state decoder")
 
 
-def check_window_inputs(x_ctx: torch.Tensor, u_ctx: torch.Tensor, obs_dim: int, action_dim: int) -> None:
-    """Raise ``ValueError`` with the shapes when a context does not fit the model."""
+def check_window_inputs(x_ctx: torch.Tensor, u_ctx: torch.Tensor, obs_dim: int, action_dim: int,
+                        max_steps: int | None = None) -> None:
+    """Raise ``ValueError`` with the shapes when a context does not fit the model; with
+    ``max_steps`` also unless its length K = N is within ``1..max_steps`` (:func:`check_context_steps`).
+    Works on torch tensors and numpy arrays alike (shapes only)."""
     if x_ctx.ndim != 3 or x_ctx.shape[-1] != obs_dim:
         raise ValueError(f"x_ctx must be (B, N, {obs_dim}); got {tuple(x_ctx.shape)}")
     if u_ctx.ndim != 3 or u_ctx.shape[:2] != x_ctx.shape[:2] or u_ctx.shape[-1] != action_dim:
         raise ValueError(
             f"u_ctx must be (B, N, {action_dim}) matching x_ctx {tuple(x_ctx.shape)}; got {tuple(u_ctx.shape)}"
         )
+    if max_steps is not None:
+        check_context_steps(int(x_ctx.shape[1]), max_steps)
+
+
+def check_context_steps(steps: int, max_steps: int) -> None:
+    """Raise ``ValueError`` naming K unless a context of K = ``steps`` (x, u) pairs is within
+    ``1..max_steps`` (a model's ``context_len``)."""
+    if not 1 <= steps <= max_steps:
+        raise ValueError(f"context length K = {steps} is out of range: this model identifies from 1 to "
+                         f"{max_steps} steps")
 
 
 def sample_embedding(

@@ -37,6 +37,7 @@ from threadpoolctl import ThreadpoolController
 import torch
 from torch import nn
 
+from vcnode.models.base import check_window_inputs
 from vcnode.models.latent import LatentSystem, zoh_discretise
 from vcnode.models.layers import MLP
 from vcnode.models.numpy_mlp import NumpyMLP, copy_mlp
@@ -116,9 +117,16 @@ class NumpyLSTM:
 def window_fit_np(x_ctx: np.ndarray, u_ctx: np.ndarray, dt: float, ridge: float = RIDGE) -> np.ndarray:
     """:func:`vcnode.models.window_fit.window_fit` in numpy: ``x_ctx (B, N, dx)``, ``u_ctx (B, N, du)``
     -> ``(B, window_fit_dim)`` in their dtype (the same ridge least-squares rates, means, log-variances;
-    the regressors' and the steps' covariances come from one product)."""
+    the regressors' and the steps' covariances come from one product); N = 1 gives the same
+    "no information" features as the torch function."""
     B, N, dx = x_ctx.shape
     r = dx + u_ctx.shape[-1]
+    if N < 1:
+        raise ValueError(f"window_fit needs at least 1 step, got {N}")
+    if N == 1:  # no transition: window_fit's "no information" features (window_fit.no_information)
+        out = np.zeros((B, dx * r + dx + r), dtype=x_ctx.dtype)
+        out[:, dx * r + dx:] = np.log(ridge)
+        return out
     both = np.concatenate([x_ctx[:, :-1], u_ctx[:, :-1], x_ctx[:, 1:] - x_ctx[:, :-1]], axis=-1)  # (B, N-1, r+dx)
     mean = both.mean(axis=1)
     centred = both - mean[:, None]
@@ -144,7 +152,7 @@ class NumpyIdentification:
 class NumpyIdentifier:
     """VCNODETI's ``posterior``, ``system`` and zero-order hold in numpy (see the module docstring).
 
-    Inputs are normalised float32 windows ``x (B, N, dx)``, ``u (B, N, du)``; build one with
+    Inputs are normalised float32 windows ``x (B, K, dx)``, ``u (B, K, du)`` (K in ``1..context_len``); build one with
     :func:`numpy_identifier`, which checks it against the torch model.
 
     ``torch_kernels=True`` computes the two steps whose last bits the latent MPC's plans follow
@@ -171,8 +179,10 @@ class NumpyIdentifier:
         self.o = None if heads.o is None else (_param(heads.o, "weight").T.copy(), _param(heads.o, "bias"))
 
     def posterior(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """q(d | window): ``(mean (B, E), logvar (B, E))`` from ``x (B, N, dx)``, ``u (B, N, du)``."""
+        """q(d | window): ``(mean (B, E), logvar (B, E))`` from ``x (B, K, dx)``, ``u (B, K, du)``, any K in
+        ``1..context_len`` (else ``ValueError`` naming K, as the torch model)."""
         c = self.config
+        check_window_inputs(x, u, c.obs_dim, c.action_dim, max_steps=c.context_len)
         B, N = x.shape[:2]
         z = self.encoder(x.reshape(B * N, -1)).reshape(B, N, -1)
         parts = [z]

@@ -142,7 +142,9 @@ class Predictor:
     # --- public ---------------------------------------------------------------------------
     @torch.no_grad()
     def identify(self, x_hist: np.ndarray, u_hist: np.ndarray, d_shift: np.ndarray | None = None) -> Identified:
-        """Identify from ``x_hist (B, N, dx)``, ``u_hist (B, N, du)`` raw (N = 30).
+        """Identify from ``x_hist (B, N, dx)``, ``u_hist (B, N, du)`` raw: a VCNODETI reads any window
+        length N = K in ``1..context_len`` (30; else ``ValueError`` naming K), the other kinds what their
+        ``identify`` accepts. The numpy path's cache is keyed on the window itself (its shape too).
 
         ``d_shift (B, E)``: added to the posterior mean of the embedding before it becomes the
         latent system (``d_mean`` in the result is the moved one); for models with an embedding

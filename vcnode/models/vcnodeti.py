@@ -1,6 +1,6 @@
 """VCNODETI: variational controlled neural ODE for time-invariant dynamics (the paper's Sec. 3.1).
 
-Pipeline (normalised units; N context pairs, H future controls)::
+Pipeline (normalised units; N context pairs, any N from 1 to ``context_len``, H future controls)::
 
     z_1..z_N      = φ_enc(x_1..x_N)                       MLP dx -> nz (4 × 128, ReLU)
     μ_d, logσ²_d  = BiLSTM((z, u)_1..N)                   2 layers, 32 per direction
@@ -20,6 +20,14 @@ The deviation Δ is the forward-Euler deviation from identity: the Euler discret
 ``A = I + Δ``, the continuous generator ``F = Δ/dt``, and the zero-order-hold matrices
 ``[A_d B_d o_d] = expm([[F, G, c], [0, 0, 0]]·dt)`` (``latent.py``) are what ``identify`` returns
 and MPC plans with. Controls are not encoded (B acts on the normalised action directly).
+
+Window length. ``identify``/``posterior``/``predict`` read a context of any length K = N in
+``1..context_len`` (all windows of a call share K; outside that range: ``ValueError`` naming K):
+the LSTM runs over the K pairs it is given, and the window fit over their K − 1 transitions (K = 1:
+its "no information" features, ``window_fit.no_information``). At K = ``context_len`` nothing
+changes. ``training_loss(..., context_steps=K)`` identifies from the last K context steps
+``x[:, N-K:N]`` (the rollout and its terms are unchanged); ``TrainConfig.random_context`` draws K
+per batch part.
 """
 
 from __future__ import annotations
@@ -30,8 +38,8 @@ import torch
 from torch import nn
 
 from vcnode.models.base import (
-    Identification, Model, add_input_noise, check_future_inputs, check_param_normalisation, check_window,
-    check_window_inputs, identification_of, sample_embedding, standard_normal_kl,
+    Identification, Model, add_input_noise, check_context_steps, check_future_inputs, check_param_normalisation,
+    check_window, check_window_inputs, identification_of, sample_embedding, standard_normal_kl,
 )
 from vcnode.models.config import VCNODETIConfig
 from vcnode.models.latent import LatentHeads, LatentSystem, zoh_discretise_taylor
@@ -66,6 +74,8 @@ class VCNODETI(Model):
     """
 
     kind: ClassVar[str] = "vcnodeti"
+    #: identifies from any context length 1..context_len, and trains on one (``training_loss(context_steps=)``)
+    variable_context: ClassVar[bool] = True
 
     def __init__(self, config: VCNODETIConfig) -> None:
         super().__init__()
@@ -104,8 +114,10 @@ class VCNODETI(Model):
         return self.decoder(z)
 
     def posterior(self, x_ctx: torch.Tensor, u_ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """q(d | context): ``(mean (B,E), logvar (B,E))`` from the encoded context."""
-        check_window_inputs(x_ctx, u_ctx, self.config.obs_dim, self.config.action_dim)
+        """q(d | context): ``(mean (B,E), logvar (B,E))`` from the encoded context ``x_ctx (B,K,dx)``,
+        ``u_ctx (B,K,du)``, any K in ``1..context_len`` (else ``ValueError`` naming K)."""
+        c = self.config
+        check_window_inputs(x_ctx, u_ctx, c.obs_dim, c.action_dim, max_steps=c.context_len)
         return self._posterior_from_latents(self.encoder(x_ctx), u_ctx, x_ctx)
 
     def _posterior_from_latents(
@@ -165,12 +177,16 @@ class VCNODETI(Model):
         generator: torch.Generator | None = None,
         noise_std: float = 0.0,
         params: torch.Tensor | None = None,
+        context_steps: int | None = None,
     ) -> dict[str, torch.Tensor]:
         """Negative ELBO (per element) on windows ``x (B, T, dx)``, ``u (B, T, du)``, T = N+H+1.
 
         - Inputs: x plus N(0, noise_std²) noise (augmentation; targets stay clean; u is exact).
         - Context: the (noisy) encoded ``x[:, :N]`` with ``u[:, :N]`` -> q(d); one reparameterised d
           per window; ``kl`` = KL(q ‖ N(0, I)) summed over d, averaged over windows.
+          ``context_steps=K`` (1..N; None: N, today's loss bit for bit): q(d) reads only the last
+          K context steps ``x[:, N-K:N], u[:, N-K:N]`` (a shorter window, as ``identify`` gets one);
+          no extra draw, the rest of the loss unchanged.
         - Rollout: per window a start ``s ~ U{0..N}`` (``generator``); the latent recurrence (ZOH,
           the ``exact`` solver's matrices, by ``latent.zoh_discretise_taylor``) runs from ``z_s = enc(x_s)`` through
           step T-1; after the start each next latent is, with probability ``teacher_forcing``
@@ -197,13 +213,15 @@ class VCNODETI(Model):
         c = self.config
         n, total = c.context_len, c.context_len + c.horizon + 1
         check_window(x, u, total, c.obs_dim, c.action_dim, teacher_forcing)
+        k = n if context_steps is None else int(context_steps)
+        check_context_steps(k, n)
         batch = x.shape[0]
         noisy = add_input_noise(x, noise_std, generator)
         stats = self.dynamics_encoder.to_stats.weight
         eps = torch.randn((1, batch, c.embed_dim), generator=generator, dtype=stats.dtype, device=stats.device)
         predicted, use_true = rollout_masks(batch, n, total, teacher_forcing, generator, x.device)
         z_true = self._encode_for_loss(noisy, use_true)  # (B, T, nz)
-        mean, logvar = self._posterior_from_latents(z_true[:, :n], u[:, :n], x[:, :n])
+        mean, logvar = self._posterior_from_latents(z_true[:, n - k:n], u[:, n - k:n], x[:, n - k:n])
         d = (mean + torch.exp(0.5 * logvar) * eps)[0]  # sample_embedding(mean, logvar, 1, generator) on eps
         disc = zoh_discretise_taylor(self.system(d))
         terms = rollout_terms(disc, z_true, x, u, self.decoder, predicted, use_true)

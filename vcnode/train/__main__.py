@@ -48,6 +48,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--param-weight", type=float)
     p.add_argument("--context-lsq", action=argparse.BooleanOptionalAction, default=None)
     p.add_argument("--state-inclusive", action=argparse.BooleanOptionalAction, default=None)
+    p.add_argument("--random-context", action=argparse.BooleanOptionalAction, default=None)
     p.add_argument("--threads", type=int, default=1, help="torch threads per rank")
     p.add_argument("--init-from")
     p.add_argument("--keep-every", type=int, default=0)
@@ -86,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               minutes=args.minutes, seed=args.seed, batch_size=args.batch_size,
                               batch_parts=args.batch_parts, lr=args.lr, latent_dim=args.latent_dim,
                               param_weight=args.param_weight, context_lsq=args.context_lsq, threads=args.threads,
-                              state_inclusive=args.state_inclusive,
+                              state_inclusive=args.state_inclusive, random_context=args.random_context,
                               init_from=args.init_from, keep_every=args.keep_every, resume=args.resume)
         check_paths(args.data, args.out, args.system, resume=args.resume, init_from=args.init_from, verify=False)
     except OptionError as exc:

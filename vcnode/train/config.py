@@ -85,6 +85,12 @@ class TrainConfig:
     model_overrides: dict[str, Any] = field(default_factory=dict)
     """Fields of the model's config dataclass to set (e.g. ``latent_dim``); obs_dim, action_dim
     and dt always come from the data."""
+    random_context: bool = False
+    """Identify from a window of random length: per batch part (one per batch with the default
+    ``batch_parts`` 1) a K drawn uniformly from 1..30 by that part's loss generator, the loss's
+    posterior reading only the last K steps of the window's 30-step context (the rollout and its
+    terms as without it). For models that identify from any length (VCNODETI); False: every
+    batch identifies from all 30 steps, as the paper."""
     init_from: str | None = None
     """Fine-tune: start from the weights of this checkpoint directory (same model kind) and
     normalise the data with *its* statistics, so the result stays interchangeable with it
@@ -122,6 +128,8 @@ class TrainConfig:
             raise ValueError("noise_std, grad_clip, weight_decay and warmup_steps must be non-negative")
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be within (0, 1), got {self.val_fraction}")
+        if not isinstance(self.random_context, bool):
+            raise ValueError(f"random_context must be true or false, got {self.random_context!r}")
         if self.minutes is not None and not self.minutes > 0:
             raise ValueError(f"minutes must be positive, got {self.minutes}")
 

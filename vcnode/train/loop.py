@@ -9,6 +9,8 @@ steps or until ``config.minutes`` of training wall time (whichever comes first):
    minimises ``model.training_loss(x, u, teacher_forcing=tf(p), generator, noise_std)``
    (negative ELBO with prior N(0, I); random rollout starts and input noise happen inside),
    with Adam, warm-up + cosine learning rate and gradient clipping (:mod:`vcnode.train.config`);
+   with ``random_context`` each batch part's loss identifies from the last K ~ U{1..30} context
+   steps (:func:`context_steps`, drawn from the part's generator);
    the batch is cut into ``batch_parts`` equal parts whose losses draw from their own
    generators seeded by (seed, step, part) and are averaged, so a ``torchrun`` job whose ranks
    each compute a share of the parts (``DistributedDataParallel``, :mod:`vcnode.train.distributed`)
@@ -103,6 +105,12 @@ def learning_rate(step: int, p: float, config: TrainConfig) -> float:
     if warmup > 0 and step < warmup:
         return cosine * (step + 1) / warmup
     return cosine
+
+
+def context_steps(generator: torch.Generator) -> int:
+    """A batch part's context length K ~ U{1..CONTEXT} (``TrainConfig.random_context``), the first
+    draw of that part's loss generator."""
+    return int(torch.randint(1, CONTEXT + 1, (1,), generator=generator, device=generator.device).item())
 
 
 # --- building -------------------------------------------------------------------------------
@@ -460,6 +468,8 @@ def train(
     else:
         model = build_model(config, data)
         state = TrainState()
+    if config.random_context and not getattr(model, "variable_context", False):
+        raise TrainError(f"random_context: model kind {config.model!r} identifies from the full window only")
     model = model.float().to(device).train()
     params = [p for p in model.parameters() if p.requires_grad]
     trainable = bool(params)
@@ -546,8 +556,10 @@ def train(
                 sl = slice(j * part_size, (j + 1) * part_size)
                 xb, ub = data.train.gather(instance[sl], start[sl])
                 kw = dict(params=data.p_train[instance[sl]].to(device)) if trains_on_params(model) else {}
-                parts.append(dict(x=xb.to(device), u=ub.to(device), kw=kw,
-                                  generator=part_generator(config.seed, state.step, j, device)))
+                generator = part_generator(config.seed, state.step, j, device)
+                if config.random_context:
+                    kw["context_steps"] = context_steps(generator)
+                parts.append(dict(x=xb.to(device), u=ub.to(device), kw=kw, generator=generator))
             kl_scale = min(1.0, p / config.kl_warmup) if config.kl_warmup > 0 else 1.0
             optimizer.zero_grad(set_to_none=True)
             try:
@@ -597,6 +609,6 @@ def train(
     return TrainResult(best_dir, last_dir, state, stopped_by)
 
 
-__all__ = ["FINE_TUNE_OPTIONS", "TrainError", "TrainResult", "build_model", "generate_command", "kept_name",
+__all__ = ["FINE_TUNE_OPTIONS", "TrainError", "TrainResult", "build_model", "context_steps", "generate_command", "kept_name",
            "learning_rate", "needs_params", "param_normalisation", "progress", "resolve_kind", "teacher_forcing",
            "train", "trains_on_params", "validate", "with_fine_tune_options"]

@@ -46,7 +46,7 @@ def build_config(system: str, model: str, *, epochs: int | None = None, steps_pe
                  minutes: float | None = None, seed: int = 0, batch_size: int | None = None,
                  batch_parts: int | None = None, lr: float | None = None, latent_dim: int | None = None,
                  param_weight: float | None = None, context_lsq: bool | None = None, threads: int = 1,
-                 state_inclusive: bool | None = None,
+                 state_inclusive: bool | None = None, random_context: bool = False,
                  init_from: str | None = None, keep_every: int = 0, resume: bool = False) -> TrainConfig:
     """The validated :class:`TrainConfig` of the command's options (``None``: the system's default)."""
     from vcnode.models.registry import MODEL_KINDS
@@ -71,6 +71,11 @@ def build_config(system: str, model: str, *, epochs: int | None = None, steps_pe
         raise OptionError(f"model {model!r} has no window fit to read; drop --context-lsq")
     if state_inclusive is not None and "state_inclusive" not in fields:
         raise OptionError(f"model {model!r} has no state-inclusive latent; drop --state-inclusive")
+    if random_context and not getattr(MODEL_KINDS[model][1], "variable_context", False):
+        raise OptionError(f"model {model!r} identifies from the full window only; drop --random-context",
+                          "--random-context")
+    if random_context:
+        overrides["random_context"] = True
     if param_weight is not None and param_weight < 0:
         raise OptionError(f"--param-weight must be >= 0, got {param_weight}")
     model_overrides = dict(latent_dim=latent_dim, param_weight=param_weight, context_lsq=context_lsq,
@@ -188,7 +193,7 @@ def check_paths(data: Sequence[str] | None, out: str, system: str, *, resume: bo
 
 
 #: options that are on/off flags: ``--name`` / ``--no-name`` (``resume`` has no ``--no-`` form)
-_FLAGS = ("context_lsq", "state_inclusive", "progress", "verify")
+_FLAGS = ("context_lsq", "state_inclusive", "random_context", "progress", "verify")
 
 
 def torchrun_args(options: dict[str, Any]) -> list[str]:
