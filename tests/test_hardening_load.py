@@ -33,10 +33,16 @@ RETRY_S = float(os.environ.get("VCNODE_LOAD_RETRY_S", "0"))  # 0: as Retry-After
 pytestmark = pytest.mark.server
 
 
+#: a 400-step swing-up takes well over this (about 3 ms a step on this machine, 1.2 s in all), so it
+#: times out however fast the machine is; a disconnect is still noticed first (polled every 0.1 s)
+MPC_TIMEOUT_S = 0.5
+
+
 @pytest.fixture(scope="module")
 def server(start_explorer):
     return start_explorer("--workers", "2", "--queue", "8", recordings="off",
-                          env={"VCNODE_IDENTIFY_TIMEOUT_S": str(IDENTIFY_TIMEOUT_S), "VCNODE_MPC_TIMEOUT_S": "2"})
+                          env={"VCNODE_IDENTIFY_TIMEOUT_S": str(IDENTIFY_TIMEOUT_S),
+                               "VCNODE_MPC_TIMEOUT_S": str(MPC_TIMEOUT_S)})
 
 
 async def _clients(url: str, seconds: float) -> list[tuple[int, float, list | None, tuple, str | None]]:
@@ -137,8 +143,8 @@ def test_a_swing_up_past_its_timeout_is_answered_504_and_stopped(server) -> None
     start = time.perf_counter()
     r = httpx.post(f"{server.url}/api/mpc", json={"g": 10.0, "m": 1.0, "l": 1.0, "steps": 400}, timeout=60)
     seconds = time.perf_counter() - start
-    assert r.status_code == 504 and "within 2 s" in r.json()["message"], r.text
-    assert seconds < 4.0
+    assert r.status_code == 504 and f"within {MPC_TIMEOUT_S:g} s" in r.json()["message"], r.status_code
+    assert seconds < MPC_TIMEOUT_S + 2.0
     after = _wait_idle(server.url, timeout=5)  # the episode stopped at its next control step
     assert after["timed_out"] == before["timed_out"] + 1
 
