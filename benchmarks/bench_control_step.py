@@ -30,13 +30,12 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
-import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from baseline_tree import baseline_tree
 
 REPO = Path(__file__).resolve().parents[1]
 #: each implementation loads the shipped model from its own tree (the working directory)
@@ -156,12 +155,7 @@ def main() -> None:
     if args.child is not None:
         _child(args)
         return
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "baseline"
-        base.mkdir()
-        archive = subprocess.run(["git", "archive", args.baseline], cwd=REPO, capture_output=True, check=True).stdout
-        with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
-            tar.extractall(base, filter="data")
+    with baseline_tree(args.baseline) as base:
         ours, theirs = [], []
         for i in range(args.episodes):
             ours.append(_in_subprocess(REPO, i, args, parts=True))

@@ -31,20 +31,18 @@ Printed per implementation, over the in-range pendulums (seeded draws of
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import re
 import socket
 import subprocess
 import sys
-import tarfile
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+from baseline_tree import baseline_tree
 
 REPO = Path(__file__).resolve().parents[1]
 STEP_TEXT = re.compile(r"step (\d+) / (\d+)")
@@ -284,12 +282,7 @@ def main() -> None:
         return
     params = pendulums(args.pendulums, args.seed)
     runs: dict[str, list[dict]] = {"baseline": [], "ours": []}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "baseline"
-        base.mkdir()
-        archive = subprocess.run(["git", "archive", args.baseline], cwd=REPO, capture_output=True, check=True).stdout
-        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(base, filter="data")
+    with baseline_tree(args.baseline) as base:
         for i in range(args.pendulums):
             order = (("baseline", base), ("ours", args.ours))
             for name, tree in order if i % 2 == 0 else order[::-1]:

@@ -31,17 +31,15 @@ Single-threaded (``torch.set_num_threads(1)``). Run::
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import subprocess
 import sys
-import tarfile
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from baseline_tree import baseline_tree
 
 REPO = Path(__file__).resolve().parents[1]
 #: each implementation loads the shipped model from its own tree (the working directory)
@@ -144,12 +142,7 @@ def main() -> None:
         return
     tfs = args.tf or [0.0, 0.5]
     results: dict[float, dict[str, list[dict]]] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "baseline"
-        base.mkdir()
-        archive = subprocess.run(["git", "archive", args.baseline], cwd=REPO, capture_output=True, check=True).stdout
-        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(base, filter="data")
+    with baseline_tree(args.baseline) as base:
         for tf in tfs:
             results[tf] = {"baseline": [], "ours": []}
             for _ in range(args.rounds):
