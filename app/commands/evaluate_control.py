@@ -38,6 +38,11 @@ def control(
                                           "in planning stages of 0.04 s (default 25: 1 s; the pendulum's is 24 steps)."),
     excitation: str = typer.Option("pump", help="The first 30 steps' model-free excitation: pump (energy pumping) "
                                                 "or perlin (seeded open-loop Perlin torques)."),
+    excitation_steps: str = typer.Option("30", metavar="INT", help="Steps of that excitation before the learned "
+                                         "controller acts, 0–30; below 30 it plans from a window that grows "
+                                         "(a model that reads any window length, e.g. mujoco-pendulum-vcnodeti-anyk)."),
+    references_from_start: bool = typer.Option(False, "--references-from-start",
+                                               help="The references act from step 0, without the excitation."),
     workers: str = typer.Option("2", metavar="INT", help="Worker processes."),
     chunk: str = typer.Option("250", metavar="INT", help="Instances per task (batched identification size)."),
     png: Optional[str] = typer.Option(None, "--png", help="Write the figure (return histograms, θ(t)) here."),
@@ -79,6 +84,9 @@ def control(
 
         if excitation != "pump":
             bad_argument("not available for the cart-pole (its excitation is fixed by its task)", "--excitation")
+        if excitation_steps != "30" or references_from_start:
+            bad_argument("not available for the cart-pole (its excitation is fixed by its task)",
+                         "--references-from-start" if references_from_start else "--excitation-steps")
         run_cartpole(model=model, instances=instances, seed=seed, system=system, controllers=controllers,
                      starts=starts, horizon=None if horizon is None else integer("horizon", horizon, 1),
                      workers=workers, chunk=chunk, png=png, outcomes=outcomes, as_json=as_json, progress=progress,
@@ -91,6 +99,9 @@ def control(
     names = tuple(s.strip() for s in controllers.split(",") if s.strip())
     start_sets = tuple(s.strip() for s in starts.split(",") if s.strip())
     rrd_episodes = integer("rrd-episodes", rrd_episodes, 0)
+    excitation_steps = integer("excitation-steps", excitation_steps, 0)
+    if excitation_steps > 30:
+        bad_argument(f"--excitation-steps must be at most 30 (the identification window), got {excitation_steps}")
     if rrd is not None:
         from vcnode.recording.log_eval import check_eval_path
         from vcnode.recording.session import RecordingError
@@ -132,7 +143,8 @@ def control(
     except ValueError as exc:
         bad_argument(str(exc), "--mpc")
     cfg = ControlEvalConfig(model=model, instances=instances, seed=seed, system=system, controllers=names,
-                            starts=start_sets, excitation=excitation, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes, outcomes=outcomes,
+                            starts=start_sets, excitation=excitation, excitation_steps=excitation_steps,
+                            references_from_start=references_from_start, workers=workers, chunk=chunk, png=png, rrd=rrd, rrd_episodes=rrd_episodes, outcomes=outcomes,
                             progress=progress, controller_options=options)
     from vcnode.train.distributed import DistributedError, init_distributed, launched_by_torchrun, shutdown
 
@@ -150,7 +162,7 @@ def control(
     except (CheckpointError, ValueError) as exc:
         # evaluate_control checks its configuration (the --mpc names and values) before any episode
         bad_argument(str(exc), option_in(str(exc), {"mpc setting": "--mpc", "setting": "--mpc", "model": "--model",
-                                                    "checkpoint": "--model"}))
+                                                    "checkpoint": "--model", "excitation_steps": "--excitation-steps"}))
     finally:
         if dist is not None:
             shutdown(dist)

@@ -6,7 +6,9 @@ the same instances: ``gym`` (Pendulum-v1's reset: θ ~ U(-π, π), θ̇ ~ U(-1, 
 (hanging at rest). Episodes of 200 steps; the first 30 apply the same model-free excitation
 for every controller (``excitation``, :mod:`vcnode.mpc.excitation`: ``pump``, energy pumping,
 by default; ``perlin``, seeded open-loop Perlin torques, the earlier protocol), so the
-comparison isolates the controllers. Controllers: ``vcnode`` (the learned latent MPC,
+comparison isolates the controllers (``excitation_steps`` below 30: the learned controller
+plans from that step on with the window it has, growing to 30, and with
+``references_from_start`` the references act from step 0). Controllers: ``vcnode`` (the learned latent MPC,
 horizon 24, re-identified every step from the last 30 steps), ``ilqr`` (true-dynamics
 iLQR MPC, horizon 24, same cost), ``energy_lqr`` (energy shaping + LQR, true parameters).
 
@@ -23,7 +25,8 @@ outputs: the same JSON as one process but for the timings.
 JSON keys (``evaluate_control(...)`` returns this dict; ``--json`` prints it):
 
 - ``model`` (str), ``system`` (str), ``instances`` (int), ``seed`` (int), ``steps`` (200),
-  ``excitation`` (``"pump"`` or ``"perlin"``), ``excitation_steps`` (30), ``horizon`` (24), ``workers`` (int), ``wall_time_s`` (float)
+  ``excitation`` (``"pump"`` or ``"perlin"``), ``excitation_steps`` (30; fewer: the learned controller plans from a window that grows from
+  that many steps), ``references_from_start`` (bool: the references skipped the excitation), ``horizon`` (24), ``workers`` (int), ``wall_time_s`` (float)
 - ``params``: per parameter name ``{"mean", "min", "max"}`` of the sampled values
 - ``results``: ``{start: {controller: metrics}}`` with start in ``gym``, ``down`` and
   controller in ``vcnode``, ``ilqr``, ``energy_lqr``; ``metrics`` =
@@ -76,9 +79,9 @@ from vcnode.data.randomize import sample_params
 from vcnode.evaluate.breakdown import by_gravity_torque, write_outcomes
 from vcnode.evaluate.failure_modes import episode_modes, mode_fractions
 from vcnode.evaluate.pool import cached_predictor, check_selection, run_tasks, stats_ms
-from vcnode.mpc.closed_loop import run_batch
+from vcnode.mpc.closed_loop import needed_prefix, run_batch
 from vcnode.mpc.energy_lqr import EnergyLQRController
-from vcnode.mpc.excitation import check_excitation, excitation_actions, make_excitation
+from vcnode.mpc.excitation import EXCITATION_STEPS, check_excitation, excitation_actions, make_excitation
 from vcnode.mpc.pendulum.success import success_cadm, success_strict
 from vcnode.mpc.reference_ilqr import ILQRConfig, ILQRController
 from vcnode.mpc.tasks import controller_settings, latent_mpc, settings_record
@@ -103,7 +106,11 @@ class ControlEvalConfig:
     steps: int = 200
     #: the first steps' model-free excitation, one of vcnode.mpc.excitation.EXCITATIONS
     excitation: str = "pump"
+    #: steps of that excitation before the learned controller acts (0–30; below 30 it plans from a
+    #: window that grows, which needs a model that reads any window length)
     excitation_steps: int = 30
+    #: the references act from step 0 instead of after the same excitation
+    references_from_start: bool = False
     horizon: int = 24
     controllers: tuple[str, ...] = CONTROLLERS
     starts: tuple[str, ...] = STARTS
@@ -126,7 +133,24 @@ class ControlEvalConfig:
 
 def _mpc_settings(cfg: ControlEvalConfig) -> dict:
     """The learned controller's ``--mpc`` settings with the evaluation's horizon and history."""
-    return dict(settings=cfg.controller_options, horizon=cfg.horizon, history=cfg.excitation_steps)
+    return dict(settings=cfg.controller_options, horizon=cfg.horizon, history=EXCITATION_STEPS)
+
+
+def prefix_steps(cfg: ControlEvalConfig, controller: str) -> int:
+    """Excitation steps before ``controller`` acts."""
+    return 0 if cfg.references_from_start and controller != "vcnode" else cfg.excitation_steps
+
+
+def check_prefix(cfg: ControlEvalConfig) -> None:
+    """``ValueError`` unless ``excitation_steps`` is within 0..30 and the learned controller
+    (if selected) can plan after that many steps."""
+    if not 0 <= cfg.excitation_steps <= EXCITATION_STEPS:
+        raise ValueError(f"excitation_steps must be within 0..{EXCITATION_STEPS}, got {cfg.excitation_steps}")
+    if "vcnode" in cfg.controllers:
+        need = needed_prefix(make_controller("vcnode", np.zeros((1, 3)), cfg), EXCITATION_STEPS)
+        if cfg.excitation_steps < need:
+            raise ValueError(f"excitation_steps {cfg.excitation_steps} is too short for {cfg.model}: its model "
+                             f"identifies from at least {need} steps (models that read any window length need 1)")
 
 
 def make_controller(name: str, params: np.ndarray, cfg: ControlEvalConfig):
@@ -150,11 +174,15 @@ def draw_instances(system, n: int, seed: int, excitation_steps: int) -> tuple[np
     return params, starts, excitation_actions(seed + 2, n, excitation_steps)
 
 
-def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray):
-    """The excitation of ``cfg.excitation`` for a chunk whose Perlin torques (from
+def episode_excitation(cfg: ControlEvalConfig, perlin_torques: np.ndarray, steps: int | None = None):
+    """The excitation of ``cfg.excitation`` over its first ``steps`` (default
+    ``cfg.excitation_steps``; 0: None) for a chunk whose Perlin torques (from
     :func:`draw_instances`) are ``perlin_torques (E, excitation_steps, du)``; ``ValueError``
     for an unknown kind."""
-    return make_excitation(cfg.excitation, len(perlin_torques), 0, cfg.excitation_steps, torques=perlin_torques)
+    steps = cfg.excitation_steps if steps is None else steps
+    if steps == 0:
+        return None
+    return make_excitation(cfg.excitation, len(perlin_torques), 0, steps, torques=perlin_torques[:, :steps])
 
 
 def run_task(task: dict) -> dict:
@@ -165,8 +193,9 @@ def run_task(task: dict) -> dict:
     system = get_system(cfg.system)
     params, state0, exc = task["params"], task["state0"], task["excitation"]
     controller = make_controller(task["controller"], params, cfg)
-    ep = run_batch(system, params, state0, controller, steps=cfg.steps, excitation=episode_excitation(cfg, exc),
-                   history=cfg.excitation_steps)
+    ep = run_batch(system, params, state0, controller, steps=cfg.steps,
+                   excitation=episode_excitation(cfg, exc, prefix_steps(cfg, task["controller"])),
+                   history=EXCITATION_STEPS)
     theta, theta_dot = ep.theta, ep.state[..., 1]
     cadm, strict = success_cadm(theta), success_strict(theta, theta_dot)
     ctrl = slice(ep.excitation_steps, cfg.steps)
@@ -205,7 +234,7 @@ def latency_probe(cfg: ControlEvalConfig, params: np.ndarray, state0: np.ndarray
     controller = make_controller("vcnode", params[:1], cfg)
     steps = cfg.excitation_steps + cfg.latency_steps
     ep = run_batch(get_system(cfg.system), params[:1], state0[:1], controller, steps=steps,
-                   excitation=episode_excitation(cfg, excitation[:1]), history=cfg.excitation_steps)
+                   excitation=episode_excitation(cfg, excitation[:1]), history=EXCITATION_STEPS)
     torch.set_num_threads(threads)
     ctrl = slice(cfg.excitation_steps, steps)
     return {"identify_s": ep.identify_s[ctrl], "qp_s": ep.qp_s[0, ctrl]}
@@ -232,11 +261,11 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
     if "vcnode" in cfg.controllers:
         # fail early on a bad option, with the checkpoint's own message, and on a missing calibration
         controller_settings(cfg.controller_options, cfg.system)
-        make_controller("vcnode", np.zeros((1, 3)), cfg)
+    check_prefix(cfg)
     t_start = time.perf_counter()
     system = get_system(cfg.system)
     N = cfg.instances
-    params, starts, excitation = draw_instances(system, N, cfg.seed, cfg.excitation_steps)
+    params, starts, excitation = draw_instances(system, N, cfg.seed, EXCITATION_STEPS)  # a shorter prefix: their first steps
 
     tasks = []
     for start in cfg.starts:
@@ -312,6 +341,7 @@ def evaluate_control(cfg: ControlEvalConfig, dist: Any = None) -> dict[str, Any]
         "steps": cfg.steps,
         "excitation": cfg.excitation,
         "excitation_steps": cfg.excitation_steps,
+        "references_from_start": cfg.references_from_start,
         "horizon": cfg.horizon,
         "workers": cfg.workers,
         "wall_time_s": float(wall),

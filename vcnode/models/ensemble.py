@@ -61,6 +61,8 @@ class EnsemblePredictor:
         self.obs_dim, self.action_dim, self.dt = first.obs_dim, first.action_dim, first.dt
         self.cuts = np.cumsum([0] + [m.latent_dim for m in members])
         self.latent_dim = int(self.cuts[-1])
+        #: the shortest window every member reads (see :attr:`Predictor.min_context`)
+        self.min_context = max(int(getattr(m, "min_context", 30)) for m in members)
 
     def _parts(self, z: np.ndarray) -> list[np.ndarray]:
         z = np.asarray(z, dtype=np.float32)

@@ -75,6 +75,8 @@ class Predictor:
         # numpy copies of MLP encoders and decoders for encode/decode (see vcnode.models.numpy_mlp); None: torch
         self._encoder_np = numpy_copy(getattr(self.model, "encoder", None), self.model.encode)
         self._decoder_np = numpy_copy(getattr(self.model, "decoder", None), self.model.decode)
+        #: the shortest window :meth:`identify` reads (1 for models with ``variable_context``, else the whole context)
+        self.min_context = 1 if getattr(self.model, "variable_context", False) else int(getattr(cfg, "context_len", 30))
         #: numpy copy of identification (vcnode.models.numpy_identify); None: torch only
         self._identify_np: NumpyIdentifier | None = (numpy_identifier(self.model, torch_kernels=torch_kernels)
                                                     if numpy_identify else None)

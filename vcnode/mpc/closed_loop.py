@@ -8,7 +8,8 @@ Episode layout (T control steps, here 200 as Pendulum-v1):
   energy pumping, or seeded open-loop Perlin-noise torques, within ±2 N·m), so a
   controller that identifies the system has 30 observed ``(x, u)`` pairs at step 30;
 - from step ``n_exc`` on, the controller sees the last ``history`` observations and
-  controls (``u_hist[:, k]`` was applied at ``obs_hist[:, k]``) and the current observation,
+  controls (fewer while ``n_exc < history``: a controller whose model reads growing windows
+  needs only ``min_history`` excitation steps, :func:`needed_prefix`) (``u_hist[:, k]`` was applied at ``obs_hist[:, k]``) and the current observation,
   and its first control is applied; the true system steps.
 
 Cost per step is Pendulum-v1's ``normalize(θ)² + 0.1 θ̇² + 0.001 τ²`` of the state
@@ -81,6 +82,20 @@ def _record(info: Any, t: int, identify_s: np.ndarray, qp_s: np.ndarray, safe: n
         solve_s[:, t] = info.solve_s
 
 
+def needed_prefix(controller: BatchController, history: int) -> int:
+    """Steps of excitation ``controller`` needs before it acts: 0 without ``needs_history``,
+    else its ``min_history`` (a model that reads growing windows: 1), else ``history``."""
+    if not getattr(controller, "needs_history", True):
+        return 0
+    return min(int(getattr(controller, "min_history", history)), history)
+
+
+def _check_prefix(controller: BatchController, n_exc: int, history: int) -> None:
+    need = needed_prefix(controller, history)
+    if n_exc < need:
+        raise ValueError(f"{controller.name} identifies from {need} steps: give at least {need} excitation steps")
+
+
 def run_batch(
     system: System,
     params: np.ndarray,
@@ -106,8 +121,7 @@ def run_batch(
     E = len(state)
     excitation = as_excitation(excitation)
     n_exc = 0 if excitation is None else excitation.steps
-    if getattr(controller, "needs_history", True) and n_exc < history:
-        raise ValueError(f"{controller.name} identifies from {history} steps: give at least {history} excitation steps")
+    _check_prefix(controller, n_exc, history)
     du = system.action_dim
     states = np.empty((E, steps + 1, system.state_dim))
     obs = np.empty((E, steps + 1, system.obs_dim))
@@ -170,8 +184,7 @@ def run_env_episode(
         excitation = np.asarray(excitation, dtype=np.float64)[None]
     excitation = as_excitation(excitation)
     n_exc = 0 if excitation is None else excitation.steps
-    if getattr(controller, "needs_history", True) and n_exc < history:
-        raise ValueError(f"{controller.name} identifies from {history} steps: give at least {history} excitation steps")
+    _check_prefix(controller, n_exc, history)
     o = reset_env(env, params, state0, seed)
     obs = np.empty((1, steps + 1, 3))
     u = np.empty((1, steps, 1))
@@ -199,4 +212,5 @@ def run_env_episode(
     return EpisodeBatch(state, obs, u, cost, identify_s, qp_s, safe, n_exc, solve_s)
 
 
-__all__ = ["BatchController", "EXCITATION_STEPS", "EpisodeBatch", "excitation_actions", "reset_env", "run_batch", "run_env_episode"]
+__all__ = ["BatchController", "EXCITATION_STEPS", "EpisodeBatch", "excitation_actions", "needed_prefix", "reset_env",
+           "run_batch", "run_env_episode"]

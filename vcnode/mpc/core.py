@@ -3,7 +3,8 @@
 At every control step, for each of ``E`` instances of a task (:class:`vcnode.mpc.task.Task`):
 
 1. **Identify** the discrete latent system ``z' = A z + B u + o`` from the last ``history``
-   observed ``(x, u)`` pairs (one batched model call, the only call that is guarded: a failure
+   observed ``(x, u)`` pairs (fewer, down to one, early in an episode, where the model reads
+   any window length: :attr:`LatentMPC.min_history`) (one batched model call, the only call that is guarded: a failure
    gives every instance the safe action and is counted in :attr:`LatentMPC.model_failures`).
    A window in which nothing moves (:func:`context_excitation` below ``min_excitation``)
    identifies nothing, so such an instance is not identified and keeps the system from its last
@@ -157,6 +158,9 @@ class LatentMPC:
         self.planner = SQPPlanner(model, task, self.qp, cfg.sqp_iterations, cfg.sqp_starts, cfg.ridge,
                                   cfg.terminal_doublings)
         self.shaping = task.shaping(model)
+        #: the shortest window it plans from: 1 where the model reads any window length (the
+        #: window then grows from the first step), else the whole ``history``
+        self.min_history = min(int(getattr(model, "min_context", cfg.history)), cfg.history)
         #: control steps per planning stage; with more than one a plan is kept, not shifted, between steps
         self.stage = int(getattr(task, "stage_steps", 1))
         #: (p,) the residual's zero away from the target (:func:`vcnode.mpc.cost.decoded_target`)
@@ -218,6 +222,7 @@ class LatentMPC:
         A, B = np.full((E, nz, nz), np.nan), np.full((E, nz, nu), np.nan)
         o, z0 = np.full((E, nz), np.nan), np.full((E, nz), np.nan)
         error = None
+        self.shaping.window(xh.shape[1], cfg.history)
         reused = self._reuses(xh, uh)
         new = ok & ~reused  # the gate keeps the others' models: identifying them would be thrown away
         if ok.any():

@@ -53,6 +53,10 @@ class Shaping:
     def reset(self, n: int | None) -> None:
         """A new batch of ``n`` episodes starts."""
 
+    def window(self, steps: int, full: int) -> None:
+        """This step's window holds ``steps`` observed steps of at most ``full`` (fewer while it
+        grows from an episode's first steps)."""
+
     def identify(self, model, x_hist: np.ndarray, u_hist: np.ndarray, ok: np.ndarray):
         """The model's identification of the windows ``x_hist[ok]``, ``u_hist[ok]`` (``ok (E,)``:
         the instances with finite inputs); the only call the core guards."""

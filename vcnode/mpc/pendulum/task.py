@@ -26,8 +26,9 @@ Shaping (:class:`PendulumShaping`), each hook with its own settings (0 or 1 turn
 - **pump cap** (``pump_cap``): away from upright, a first torque that would add energy above
   ``h = pump_cap`` is set to 0 (inf: off).
 
-The gravity acceleration and torque these use are identified from each episode's first window
-(:mod:`vcnode.mpc.pendulum.heaviness`), never the true parameters. Their measurements:
+The gravity acceleration and torque these use are identified from each episode's first whole
+window (:mod:`vcnode.mpc.pendulum.heaviness`; while the window still grows, from every step's),
+never the true parameters. Their measurements:
 ``docs/experiments/``.
 """
 
@@ -139,11 +140,18 @@ class PendulumShaping(Shaping):
         self.reset(None)
 
     def reset(self, n: int | None) -> None:
-        #: (E,) identified gravity torque (N·m) and acceleration (rad/s²) from each episode's first window
+        #: (E,) identified gravity torque (N·m) and acceleration (rad/s²) from each episode's first
+        #: whole window (recomputed every step while the window grows: a short one says little)
         self.weight: np.ndarray | None = None
         self.accel: np.ndarray | None = None
+        self.growing = False
         #: (E,) sum of the angles observed while held (rad)
         self.held_theta_sum: np.ndarray | None = None
+
+    def window(self, steps: int, full: int) -> None:
+        if steps < full or self.growing:  # a growing window's estimates, and the first whole one's, are new
+            self.weight = self.accel = None
+        self.growing = steps < full
 
     def identify(self, model, x_hist, u_hist, ok):
         if self.shift is None:
