@@ -138,14 +138,15 @@ def _training_summary(card: dict[str, Any]) -> str | None:
 
 @router.post("/identify", response_model=IdentifyResponse, responses=COMPUTE_ERRORS)
 async def identify(body: IdentifyRequest, request: Request) -> Response:
-    """Excite the pendulum for 30 steps (seeded Perlin torques), identify, predict the next
-    30 steps under fresh seeded torques with K posterior samples, and compare with the truth."""
+    """Excite the pendulum for 30 steps (seeded Perlin torques), identify from the last
+    ``window_length`` of them, predict the next 30 steps under fresh seeded torques with K
+    posterior samples, and compare with the truth."""
     ctx = _ctx(request)
 
     def job(_cancel: threading.Event) -> bytes:
         with ctx.sims.borrow() as sim:
             result = run_identify(ctx.predictor, sim, body.g, body.m, body.l, seed=body.seed,
-                                  solver=body.solver, samples=body.samples)
+                                  solver=body.solver, samples=body.samples, window_length=body.window_length)
         return identify_response(result).model_dump_json().encode()
 
     return await _compute(request, job, ctx.settings.identify_timeout_s)

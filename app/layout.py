@@ -29,9 +29,9 @@ WIDTHS = {"lecture": {"controls": 320, "prediction": 540, "eigen": 380},
 
 #: plot heights (px) per layout at scale 1
 HEIGHTS = {"lecture": {"timeline": 170, "torque": 100, "theta_dot": 170, "eigen": 330, "mpc": 215, "mpc_torque": 100,
-                       "cost": 150},
+                       "cost": 150, "posterior": 130},
            "compact": {"timeline": 170, "torque": 70, "theta_dot": 140, "eigen": 250, "mpc": 170, "mpc_torque": 75,
-                       "cost": 120}}
+                       "cost": 120, "posterior": 115}}
 #: the cart-pole's plots (its panels take the pendulum's places: :class:`Panels`, :func:`apply`)
 HEIGHTS["lecture"].update(cp_theta=120, cp_x=90, cp_force=70, cp_mpc_theta=125, cp_mpc_x=90, cp_mpc_force=70,
                           cp_cost=150)

@@ -30,6 +30,8 @@ TRAINING_LIMITS: dict[str, tuple[float, float]] = {
 MAX_SAMPLES = 64
 #: largest seed (the seeds feed ``np.random.default_rng``; 31 bits keep every client's integer exact)
 MAX_SEED = 2**31 - 1
+#: how many of the window's last observed pairs an identification reads (steps)
+WINDOW_LENGTH_RANGE = (1, 30)
 #: closed-loop steps of one swing-up (0.05 s each; the first 30 excite)
 MPC_STEPS_RANGE = (31, 400)  # more than the 30 excitation steps
 #: how many characters of a refused value an error message quotes
@@ -66,6 +68,8 @@ Seed = Annotated[int, Field(ge=0, le=MAX_SEED, strict=True, description="seed of
                  Whole]
 Samples = Annotated[int, Field(ge=0, le=MAX_SAMPLES, strict=True,
                                description="posterior samples K for the band and the cloud"), Whole]
+WindowLength = Annotated[int, Field(ge=WINDOW_LENGTH_RANGE[0], le=WINDOW_LENGTH_RANGE[1], strict=True,
+                                    description="identify from the last N of the window's 30 observed pairs"), Whole]
 MPCSteps = Annotated[int, Field(ge=MPC_STEPS_RANGE[0], le=MPC_STEPS_RANGE[1], strict=True,
                                 description="closed-loop control steps (0.05 s each)"), Whole]
 
@@ -82,6 +86,7 @@ class Controls(BaseModel):
     solver: Solver = "exact"
     samples: Samples = 16
     excitation: Excitation = "pump"
+    window_length: WindowLength = WINDOW_LENGTH_RANGE[1]
 
 
 # -- the cart-pole (g, m_cart, m_pole, l; the same rules) ---------------------------------------

@@ -10,6 +10,9 @@ solved with the true dynamics, marked stale when the controls move on, replayed 
   reference, :func:`app.scenario.run_reference`) in lockstep with it: each step carries the
   reference up to the same step, and the plots, the translucent black rod and both returns
   show the two side by side: the gap is the cost of identifying.
+- **Posterior width.** Below the torques: the mean posterior std of d of the identification
+  behind each step (during the excitation that of the steps so far, the window growing from
+  one step to 30) and the window length it read (:mod:`app.scenario.posterior_track`).
 - **Stale.** A finished swing-up is greyed and labelled with the parameters it ran with the
   moment a control (g, m, l, seed, excitation) no longer matches them.
 
@@ -37,7 +40,10 @@ velocity in the lower half; *perlin*: the seed's random torques), then at every 
 controller re-identifies the system from the last 30 steps, plans 24 steps ahead with a
 quadratic program in the latent space, applies the first torque and repeats. Dashed black:
 the same pendulum swung up by iLQR on the *true* equations (what a perfect identification
-could do). Success (strict): upright within 0.1 rad and 0.5 rad/s for the last 50 steps."""
+could do). Success (strict): upright within 0.1 rad and 0.5 rad/s for the last 50 steps.
+Below the torques: how wide the posterior of each step's identification was (mean σ of the
+embedding d) and how many observed steps N it read: the window grows from 1 to 30 during the
+excitation, and a model whose posterior is calibrated grows surer as it does."""
 
 #: the fastest the stream redraws (s between frames; the last step is always drawn)
 STREAM_FRAME_S = 0.04
@@ -59,6 +65,11 @@ class TabView(Protocol):
     def toast(self, title: str, body: str, color: str | None = None) -> None: ...
 
     def say(self, text: str) -> None: ...
+
+
+def _x_range(p: MPCProgress) -> list[float]:
+    """The swing-up's time axis (s): the episode and one plan beyond it."""
+    return [0.0, float((p.steps + MPC_HORIZON) * p.dt)]
 
 
 def mpc_key(p: ExplorerParams) -> tuple:
@@ -101,14 +112,18 @@ class MPCStream:
             data, series, scales, axes = views.mpc_torque_plot(progress, MPC_HORIZON, scale)
             self.torque_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off, height=h("mpc_torque"))
             self.torque_legend = gui.add_html(views.mpc_torque_legend(scale))
+            data, series, scales, axes = views.posterior_width_plot(progress, _x_range(progress), scale)
+            self.posterior_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off,
+                                                height=h("posterior"))
+            self.posterior_legend = gui.add_html(views.posterior_width_legend(scale))
             with gui.add_folder("cost", expand_by_default=False) as cost_folder:
                 data, series, scales, axes = views.cost_plot(progress, MPC_HORIZON, scale)
                 self.cost_plot = gui.add_uplot(data, series, scales=scales, axes=axes, legend=off, height=h("cost"))
                 self.cost_legend = gui.add_html(views.cost_legend(scale))
             with gui.add_folder("how the swing-up works", expand_by_default=False) as how_folder:
                 gui.add_markdown(STEP_MPC)
-        self.panel_items = [self.status, self.plot, self.legend, self.torque_plot, self.torque_legend, cost_folder,
-                            how_folder]
+        self.panel_items = [self.status, self.plot, self.legend, self.torque_plot, self.torque_legend,
+                            self.posterior_plot, self.posterior_legend, cost_folder, how_folder]
 
     def wire(self) -> None:
         """Register the buttons' callbacks (last: a callback may run at once)."""
@@ -192,6 +207,12 @@ class MPCStream:
             handle.data = data
             if restyle:
                 handle.series, handle.axes, handle.height = series, axes, h(height)
+        data, series, scales, axes = views.posterior_width_plot(p, _x_range(p), scale, stale)
+        self.posterior_plot.data, self.posterior_plot.scales = data, scales
+        if restyle:
+            self.posterior_plot.series, self.posterior_plot.axes = series, axes
+            self.posterior_plot.height = h("posterior")
+            self.posterior_legend.content = views.posterior_width_legend(scale)
         data, series, scales, axes = views.cost_plot(p, MPC_HORIZON, scale)
         self.cost_plot.data = data
         if restyle:

@@ -27,6 +27,7 @@ from app.limits import (  # noqa: F401  (re-exported: the names the app used bef
     Samples,
     Seed,
     Solver,
+    WindowLength,
 )
 from app.scenario import IdentifyResult, MPCResult
 
@@ -47,6 +48,7 @@ class IdentifyRequest(PendulumParams):
 
     solver: Solver = Field("exact", description="ODE solver of the prediction")
     samples: Samples = 16
+    window_length: WindowLength = 30
 
 
 class MPCRequest(PendulumParams):
@@ -116,6 +118,14 @@ class Eigenvalues(BaseModel):
     mode_amplitude: list[float | None] = Field(description="RMS (cos θ, sin θ) displacement each mode produces")
 
 
+class Posterior(BaseModel):
+    window_length: int = Field(description="N: identified from the last N of the window's 30 pairs")
+    d_std: list[float | None] = Field(description="(E,) posterior std of the embedding d")
+    width: float | None = Field(description="mean of d_std (vcnode.models.posterior_width.posterior_width)")
+    eigenvalue_spread: float | None = Field(
+        description="RMS distance of the samples' eigenvalues from the mean's nearest one (null for K = 0)")
+
+
 class Frequency(BaseModel):
     identified_rad_s: float | None = Field(description="|arg λ*| / dt; null if every eigenvalue is real")
     true_rad_s: float = Field(description="sqrt(3 g / (2 l))")
@@ -137,6 +147,7 @@ class IdentifyResponse(BaseModel):
     prediction: Prediction
     truth: Truth
     eigenvalues: Eigenvalues
+    posterior: Posterior
     frequency: Frequency
     rmse_theta: float | None = Field(description="rad (null if the prediction diverged)")
     timings_ms: dict[str, float]
@@ -169,6 +180,8 @@ def identify_response(r: IdentifyResult) -> IdentifyResponse:
                                 samples=[_complex(row) for row in r.eigenvalue_samples],
                                 dominant=None if lam is None else Complex(re=_num(lam.real), im=_num(lam.imag)),
                                 mode_amplitude=_list(r.mode_amplitude)),
+        posterior=Posterior(window_length=r.window_length, d_std=_list(r.d_std), width=_num(r.posterior_width),
+                            eigenvalue_spread=_num(r.eigenvalue_spread)),
         frequency=Frequency(identified_rad_s=_num(r.identified_frequency), true_rad_s=r.true_frequency,
                             definition=FREQUENCY_DEFINITION),
         rmse_theta=_num(r.rmse_theta), timings_ms=dict(r.timings),
@@ -195,6 +208,10 @@ class MPCResponse(BaseModel):
     success_rule: str
     used_safe_action: list[bool]
     solve_time_ms: list[float | None] = Field(description="identify + QP per controlled step (null: excitation)")
+    posterior_width: list[float | None] = Field(
+        description="(T,) mean posterior std of d of the identification behind each step (excitation: of the steps "
+                    "so far; null at step 0)")
+    posterior_window: list[int] = Field(description="(T,) observed pairs that identification read")
     timings_ms: dict[str, float | None]
 
 
@@ -206,7 +223,8 @@ def mpc_response(r: MPCResult) -> MPCResponse:
         running_cost=_list(np.cumsum(r.costs)), total_cost=_num(r.total_cost), plans_theta=_list(r.plans_theta),
         plans_torque=_list(r.plans_torque.reshape(len(r.plans_torque), -1)), success=r.success,
         success_rule=r.success_rule, used_safe_action=[bool(v) for v in r.used_safe_action],
-        solve_time_ms=_list(np.asarray(r.solve_times) * 1000.0),
+        solve_time_ms=_list(np.asarray(r.solve_times) * 1000.0), posterior_width=_list(r.posterior_width),
+        posterior_window=[int(v) for v in r.posterior_window],
         timings_ms={k: _num(v) for k, v in r.timings.items()},
     )
 

@@ -75,8 +75,9 @@ JobKind = Literal["identify", "mpc"]
 @dataclass(frozen=True)
 class ExplorerParams:
     """What a tab's controls say: g (m/s²), m (kg), l (m), the excitation seed, the solver of
-    the prediction, the number of posterior samples and the swing-up's excitation
-    (``pump`` or ``perlin``, :mod:`vcnode.mpc.excitation`)."""
+    the prediction, the number of posterior samples, the swing-up's excitation
+    (``pump`` or ``perlin``, :mod:`vcnode.mpc.excitation`) and the window length N (identify
+    from the last N of the window's 30 pairs)."""
 
     g: float = NOMINAL["g"]
     m: float = NOMINAL["m"]
@@ -85,6 +86,7 @@ class ExplorerParams:
     solver: str = "exact"
     samples: int = 16
     excitation: str = "pump"
+    window_length: int = 30
 
     def __post_init__(self) -> None:
         if isinstance(self.solver, str) and self.solver not in SOLVERS:
@@ -242,7 +244,7 @@ class Session:
         p = job.params
         if job.kind == "identify":
             result = run_identify(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, solver=p.solver,
-                                  samples=p.samples)
+                                  samples=p.samples, window_length=p.window_length)
             with self._lock:
                 self.identify_result = result
                 self.identify_count += 1
@@ -372,7 +374,9 @@ class Session:
         if ident is not None:
             out["identify"] = {
                 "g": ident.g, "m": ident.m, "l": ident.l, "seed": ident.seed, "solver": ident.solver,
-                "samples": ident.samples,
+                "samples": ident.samples, "window_length": ident.window_length,
+                "posterior_width": _finite(ident.posterior_width),
+                "eigenvalue_spread": _finite(ident.eigenvalue_spread),
                 "eigenvalues": [[float(z.real), float(z.imag)] for z in ident.eigenvalues],
                 "pred_theta": [float(v) for v in ident.pred_theta],
                 "identified_frequency": ident.identified_frequency,
@@ -383,13 +387,20 @@ class Session:
         if mpc is not None:
             out["mpc"] = {"g": mpc.g, "m": mpc.m, "l": mpc.l, "success": mpc.success,
                           "total_cost": mpc.total_cost, "steps": int(len(mpc.torques)),
-                          "excitation": mpc.excitation}
+                          "excitation": mpc.excitation,
+                          "posterior_width": [_finite(v) for v in mpc.posterior_width],
+                          "posterior_window": [int(v) for v in mpc.posterior_window]}
             ref = mpc.reference
             if ref is not None:
                 out["mpc"]["reference"] = {"controller": ref.controller, "g": ref.g, "m": ref.m, "l": ref.l,
                                            "seed": ref.seed, "excitation": ref.excitation, "success": ref.success,
                                            "total_cost": ref.total_cost, "steps": int(len(ref.torques))}
         return out
+
+
+def _finite(value: float) -> float | None:
+    """``value`` as a float, None if it is not finite (JSON has no NaN)."""
+    return float(value) if np.isfinite(value) else None
 
 
 def latency_summary(latencies: list[float]) -> dict[str, float]:

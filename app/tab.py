@@ -4,7 +4,9 @@ In the control panel: the system selector (pendulum | cart-pole, :mod:`app.syste
 the cart-pole's view is :mod:`app.cartpole_tab`), the lecture folder (presets, the step-through with next/back, the
 layout and presentation-scale toggles, reset camera: :mod:`app.tab_lecture`), sliders for g, m, l (training range
 0.4–1.6 × nominal marked, 0.2–2 × allowed and flagged "out of distribution"), the seed,
-solver and posterior samples, and the buttons. Three plot panels (:mod:`app.layout`): the
+solver and posterior samples, the window length N (identify from the last N of the 30 observed
+steps; the readout below it gives the posterior's width and the eigenvalue cloud's spread), and
+the buttons. Three plot panels (:mod:`app.layout`): the
 window and the prediction on one time axis with the torques below, the eigenvalues near
 λ = 1 with the identified and true frequency, and the swing-up (:mod:`app.mpc_stream`). The
 scene (:mod:`app.scene`) shows the pendulum, ghosts of the predicted motion and the tip paths.
@@ -27,7 +29,7 @@ import viser
 
 from app import layout, tab_controls, tab_lecture, views
 from app import plot_style as S
-from app.limits import PARAM_LIMITS, TRAINING_LIMITS
+from app.limits import PARAM_LIMITS, TRAINING_LIMITS, WINDOW_LENGTH_RANGE
 from app.mpc_stream import MPCStream
 from app.playback import Playback
 from app.replay import replay_identification
@@ -51,11 +53,13 @@ SLIDERS = (("g", "m/s²", 0.1), ("m", "kg", 0.01), ("l", "m", 0.01))
 #: the identification's controls' labels (:func:`app.tab_controls.add_identify_controls`)
 IDENTIFY_LABELS = {"seed": "seed", "new_excitation": "New excitation", "solver": "solver",
                    "samples": "posterior samples K", "identify_button": "Identify", "play_button": "Play the motion"}
+#: the window-length slider's label
+WINDOW_LENGTH_LABEL = "window length N (steps)"
 
 
 
 def _identify_key(p: ExplorerParams | IdentifyResult) -> tuple:
-    return (p.g, p.m, p.l, p.seed, p.solver, p.samples)
+    return (p.g, p.m, p.l, p.seed, p.solver, p.samples, p.window_length)
 
 
 class ExplorerTab:
@@ -103,6 +107,12 @@ class ExplorerTab:
             self.ood = gui.add_markdown("")
         with gui.add_folder("2 · Excite, identify, predict") as identify_folder:
             tab_controls.add_identify_controls(self, gui, p, IDENTIFY_LABELS, "torques")
+            lo, hi = WINDOW_LENGTH_RANGE
+            self.window_length = gui.add_slider(
+                WINDOW_LENGTH_LABEL, min=lo, max=hi, step=1, initial_value=p.window_length,
+                marks=((lo, str(lo)), (hi, str(hi))),
+                hint="identify from the last N of the 30 observed steps: fewer steps, a wider posterior?")
+            self.posterior = gui.add_markdown("")
         with gui.add_folder("3 · Swing up with MPC") as mpc_folder:
             self.mpc.build_controls(gui, p)
         #: the pendulum's folders, and with the lecture's presets and step-through what hides for the cart-pole
@@ -151,7 +161,7 @@ class ExplorerTab:
 
     def _controls(self) -> dict[str, Any]:
         return {**self.sliders, "seed": self.seed, "solver": self.solver, "samples": self.samples,
-                "excitation": self.mpc.excitation}
+                "window_length": self.window_length, "excitation": self.mpc.excitation}
 
     def _wire_callbacks(self) -> None:
         controls = self._controls()
@@ -213,6 +223,7 @@ class ExplorerTab:
         self.seed.value = p.seed
         self.solver.value = p.solver
         self.samples.value = p.samples
+        self.window_length.value = p.window_length
         self.mpc.excitation.value = p.excitation
 
     def _next_seed(self) -> None:
@@ -317,6 +328,7 @@ class ExplorerTab:
         self.eigen_legend.content = views.eigen_legend(r, scale)
         self.frequency.content = views.frequency_markdown(r)
         self.timing.content = views.timing_markdown(r)
+        self.posterior.content = views.posterior_markdown(r)
         self.timeline_legend.content = views.timeline_legend(r, scale)
 
     def _restyle(self) -> None:

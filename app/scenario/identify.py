@@ -4,8 +4,10 @@ g, m or l changes the physics and nothing else:
 1. **Excite.** Start at ``θ ~ U(-π, π), θ̇ ~ U(-1, 1)`` (Pendulum-v1's reset) and drive the
    simulator for 30 steps with Perlin-noise torques (:func:`vcnode.data.excitation.perlin_actions`).
    The 30 observed ``(x_t, u_t)`` pairs are the inference window; ``x_30`` is the current state.
-2. **Identify.** The model reads the window and returns the posterior of the dynamics
-   embedding d and, for its mean, the discrete latent system ``z' = A_d z + B_d u + o_d``.
+2. **Identify.** The model reads the last ``window_length`` N of the window's pairs (1..30,
+   all 30 by default; the simulated window itself does not change) and returns the posterior of
+   the dynamics embedding d and, for its mean, the discrete latent system ``z' = A_d z + B_d u + o_d``;
+   its width is the mean posterior std of d (:mod:`vcnode.models.posterior_width`).
 3. **Predict.** A fresh Perlin control sequence ``u_30..u_59`` is applied from ``x_30``: the
    model predicts the 30 next states for the mean d and for ``samples`` posterior draws of d
    (the band); the simulator plays the same controls for the truth.
@@ -35,6 +37,7 @@ from app.scenario.common import (
 )
 from app.scenario.model_read import check_identify_request, identify_timings, read_window
 from vcnode.data.excitation import perlin_actions
+from vcnode.models.posterior_width import FULL_WINDOW, eigenvalue_spread, posterior_width
 from vcnode.models.predictor import Predictor
 from vcnode.models.spectrum import dominant_frequency
 from vcnode.systems.pendulum import MAX_TORQUE, Pendulum, angle_normalize, theta_from_obs, true_frequency
@@ -97,6 +100,15 @@ class IdentifyResult:
     """per parameter: inside the training range [0.4, 1.6] × nominal"""
     timings: dict[str, float] = field(default_factory=dict)
     """wall-clock ms per stage: simulate, identify, predict, eigenvalues, total"""
+    window_length: int = WINDOW
+    """N: the model identified from the last N of the window's 30 pairs (1..30)"""
+    d_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(E,) posterior std of the embedding d (the model's units)"""
+    posterior_width: float = float("nan")
+    """mean of ``d_std`` (:func:`vcnode.models.posterior_width.posterior_width`)"""
+    eigenvalue_spread: float = float("nan")
+    """RMS distance of the posterior draws' eigenvalues from the mean's
+    (:func:`vcnode.models.posterior_width.eigenvalue_spread`; NaN for K = 0)"""
 
     @property
     def pred_theta(self) -> np.ndarray:
@@ -142,16 +154,23 @@ def run_identify(
     seed: int = 0,
     solver: str = "exact",
     samples: int = 16,
+    window_length: int = WINDOW,
 ) -> IdentifyResult:
     """Excite, identify, predict and compare (see the module docstring).
 
     ``predictor``: the loaded model; ``sim``: a single-instance pendulum simulator (its
     parameters and state are overwritten); g (m/s²), m (kg), l (m); ``seed`` fixes the
     start state and both Perlin control sequences; ``solver`` one of :data:`~app.scenario.common.SOLVERS`;
-    ``samples`` K ≥ 0 posterior draws for the band and the eigenvalue cloud.
-    Raises ``ValueError`` for an unknown solver, K < 0 or parameters the simulator rejects.
+    ``samples`` K ≥ 0 posterior draws for the band and the eigenvalue cloud; ``window_length``
+    N: identify from the last N (1..30) of the window's pairs.
+    Raises ``ValueError`` for an unknown solver, K < 0, N outside 1..30 or parameters the
+    simulator rejects.
     """
     check_identify_request(solver, samples)
+    if isinstance(window_length, bool) or not isinstance(window_length, (int, np.integer)) \
+            or not 1 <= window_length <= FULL_WINDOW:
+        raise ValueError(f"window_length must be a whole number of steps in 1..{FULL_WINDOW}, got {window_length!r}")
+    N = int(window_length)
     t_start = time.perf_counter()
     dt = float(predictor.dt)
 
@@ -163,9 +182,9 @@ def run_identify(
     window_obs, x0, truth_obs = observe(window_state), observe(state0), observe(truth_state)
     t_sim = time.perf_counter()
 
-    read = read_window(predictor, window_obs, u_window, x0, u_future, solver, samples, seed)
+    read = read_window(predictor, window_obs[-N:], u_window[-N:], x0, u_future, solver, samples, seed)
     ident = read.ident
-    omega, lam_star, amplitude = dominant_frequency(predictor, ident.A_d[0], window_obs, dt)
+    omega, lam_star, amplitude = dominant_frequency(predictor, ident.A_d[0], window_obs[-N:], dt)
     t_eig = time.perf_counter()
 
     pred_mean = read.pred_mean
@@ -180,5 +199,7 @@ def run_identify(
         mode_amplitude=amplitude, identified_frequency=omega, dominant_eigenvalue=lam_star,
         true_frequency=true_frequency(g, l), rmse_theta=float(np.sqrt(np.mean(err**2))),
         in_distribution=in_training_range(g, m, l),
-        timings=identify_timings(t_start, t_sim, read, t_eig),
+        timings=identify_timings(t_start, t_sim, read, t_eig), window_length=N,
+        d_std=np.asarray(ident.d_std[0], dtype=np.float64), posterior_width=float(posterior_width(ident.d_std[0])),
+        eigenvalue_spread=eigenvalue_spread(read.eigenvalue_samples, ident.eigenvalues[0]),
     )

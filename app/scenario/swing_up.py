@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.scenario.closed_loop import MPC_HORIZON, MPC_STEPS, SUCCESS_RULE, SimSystem, Stop, swing_up_success
-from app.scenario.common import PendulumSim, continue_angle, in_training_range
+from app.scenario.common import PendulumSim, continue_angle, in_training_range, observe
+from app.scenario.posterior_track import PosteriorTrack
 from app.scenario.reference import ReferenceResult
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.plan_recorder import PlanRecorder
@@ -67,6 +68,11 @@ class MPCResult:
     """wall-clock ms: total, per controlled step (median)"""
     reference: ReferenceResult | None = None
     """the same task solved with the true dynamics (:func:`run_reference`), when it was run"""
+    posterior_width: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(T,) mean posterior std of d of the identification behind each step's torque; during the
+    excitation that of the steps so far (K = min(t, 30); NaN at t = 0). See :mod:`app.scenario.posterior_track`"""
+    posterior_window: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """(T,) observed pairs that identification read (0 at t = 0)"""
 
     @property
     def total_cost(self) -> float:
@@ -102,6 +108,10 @@ class MPCProgress:
     reference: ReferenceResult | None = None
     """the true-dynamics reference of the same episode (drawn up to step k): computed step by step
     beside the MPC (a session's: its first k steps), or whole (one computed before); None if none"""
+    posterior_width: np.ndarray | None = None
+    """(k,) :attr:`MPCResult.posterior_width` of the steps so far (None: not tracked)"""
+    posterior_window: np.ndarray | None = None
+    """(k,) :attr:`MPCResult.posterior_window` of the steps so far"""
 
 
 def swing_up_controller(predictor: Predictor) -> LatentMPC:
@@ -137,7 +147,9 @@ def run_mpc(
     pairs (``excitation``: ``pump``, energy pumping, the evaluation's default; or ``perlin``,
     torques drawn from ``seed``; :mod:`vcnode.mpc.excitation`), then at every step the controller identifies
     from the last 30 pairs, solves the QP and applies the first torque. Every plan is kept
-    (torques, and θ decoded from the planned latents). ``should_stop()`` (optional) is asked
+    (torques, and θ decoded from the planned latents), and so is the posterior width of every
+    step's identification (:class:`~app.scenario.posterior_track.PosteriorTrack`:
+    ``posterior_width``, ``posterior_window``). ``should_stop()`` (optional) is asked
     after every step; when it returns True the episode ends with ``cancelled=True``.
     ``controller`` (optional, :func:`swing_up_controller`'s by default) reuses a controller built
     beforehand (its construction and warm-up then cost the episode nothing).
@@ -154,15 +166,19 @@ def run_mpc(
         controller = swing_up_controller(predictor)
     horizon = int(controller.config.horizon)
     tap = PlanRecorder(controller)
+    track = PosteriorTrack(tap, predictor)
     sim.set_params(float(g), float(m), float(l))  # validates before anything runs
 
     start = np.array([[np.pi, 0.0]])
     system = SimSystem(sim, start[0])
 
     def on_step(t: int) -> None:
-        tap.t = t + 1
+        tap.t = track.t = t + 1
+        if t not in track.width:  # the excitation: the width the steps so far allow, for display
+            states, torques, _ = system.so_far()
+            track.fill(t, observe(states), torques)
         if on_progress is not None:
-            on_progress(_progress(predictor, system, tap, t, steps, horizon, t_start))
+            on_progress(_progress(predictor, system, tap, track, t, steps, horizon, t_start))
         if should_stop is not None and should_stop():
             raise Stop
 
@@ -171,7 +187,7 @@ def run_mpc(
     base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), horizon=horizon,
                 excitation_steps=EXCITATION_STEPS, excitation=excitation, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
     try:
-        episode = run_batch(system, params, start, tap, steps=steps, excitation=excite,
+        episode = run_batch(system, params, start, track, steps=steps, excitation=excite,
                             on_step=on_step)
     except Stop:
         empty = np.zeros((0,))
@@ -203,21 +219,23 @@ def run_mpc(
             solve_times[t] = seconds
             safe[t] = used_safe
     total_ms = (time.perf_counter() - t_start) * 1000.0
+    width, window = track.arrays(T)
     return MPCResult(
         states=states, obs=episode.obs[0], torques=episode.u[0], costs=episode.cost[0],
         plans_theta=plans_theta, plans_torque=plans_torque, solve_times=solve_times, used_safe_action=safe,
         success=swing_up_success(states), timings={
             "total": total_ms, "step_median": float(np.nanmedian(solve_times)) * 1000.0 if controlled else float("nan")},
-        **base,
+        posterior_width=width, posterior_window=window, **base,
     )
 
 
-def _progress(predictor: Predictor, system: SimSystem, tap: PlanRecorder, t: int, steps: int, horizon: int,
-              t_start: float) -> MPCProgress:
+def _progress(predictor: Predictor, system: SimSystem, tap: PlanRecorder, track: PosteriorTrack, t: int, steps: int,
+              horizon: int, t_start: float) -> MPCProgress:
     """The loop after step ``t`` (0-based) as an :class:`MPCProgress`, its plan decoded."""
     from vcnode.mpc.closed_loop import EXCITATION_STEPS
 
     states, torques, costs = system.so_far()
+    width, window = track.arrays(t + 1)
     plan_theta = plan_torque = None
     solve_s = float("nan")
     if t in tap.plans:
@@ -229,4 +247,5 @@ def _progress(predictor: Predictor, system: SimSystem, tap: PlanRecorder, t: int
             plan_theta = np.concatenate([[theta_now], continue_angle(theta_from_obs(decoded), theta_now)])
     return MPCProgress(k=t + 1, steps=steps, dt=float(Pendulum.dt), excitation_steps=EXCITATION_STEPS, states=states,
                        torques=torques, costs=costs, plan_theta=plan_theta,
-                       plan_torque=plan_torque, solve_s=float(solve_s), elapsed_s=time.perf_counter() - t_start)
+                       plan_torque=plan_torque, solve_s=float(solve_s), elapsed_s=time.perf_counter() - t_start,
+                       posterior_width=width, posterior_window=window)

@@ -33,8 +33,9 @@ def timeline_plot(r: IdentifyResult, scale: float = 1.0, stale: bool = False) ->
     """The window and the prediction on one time axis (s): the window's θ for t ∈ [-1.5, 0],
     then the truth, the mean prediction and the band of the posterior samples for t ∈ [0, 1.5],
     and a "now" line at t = 0 (the current state x0). θ from upright in [0, 2π) rad, each
-    line in :data:`PIECES` series (cut where it wraps). Series: x, band high, band low, now,
-    then the pieces of window, truth, prediction.
+    line in :data:`PIECES` series (cut where it wraps). The window is blue where the model read
+    it (its last ``r.window_length`` pairs, up to x0) and grey before. Series: x, band high,
+    band low, now, then the pieces of window (read), truth, prediction, window (not read).
     Returns ``(data, series, bands, scales, axes)``."""
     dt = r.dt
     t_win = (np.arange(WINDOW + 1) - WINDOW) * dt
@@ -50,8 +51,9 @@ def timeline_plot(r: IdentifyResult, scale: float = 1.0, stale: bool = False) ->
         hi = lo = mean
     # the band is drawn continuous from x0, shifted by x0's multiple of 2π (the y range clips it)
     shift = float(np.mod(r.state0[0], TWO_PI) - r.state0[0])
-    lines = [pieces(t_win, wrap_hanging(window), PIECES), pieces(t_fut, wrap_hanging(truth), PIECES),
-             pieces(t_fut, wrap_hanging(mean), PIECES)]
+    read, unread = _read_and_unread(t_win, wrap_hanging(window), r.window_length)
+    lines = [pieces(*read, PIECES), pieces(t_fut, wrap_hanging(truth), PIECES),
+             pieces(t_fut, wrap_hanging(mean), PIECES), pieces(*unread, PIECES)]
     groups = [(t_fut, hi + shift), (t_fut, lo + shift), now_line(0.0, 0.0, TWO_PI)] + [g for line in lines for g in line]
     data = merge(groups)
     K = len(samples)
@@ -61,22 +63,36 @@ def timeline_plot(r: IdentifyResult, scale: float = 1.0, stale: bool = False) ->
               S.line("now", "now", scale, 1.5, False, dash=[4, 4]),
               *pieces_series(PIECES, S.line("window", "window", scale, 2.5, stale)),
               *pieces_series(PIECES, S.line("true", "truth", scale, 2.5, stale)),
-              *pieces_series(PIECES, S.line("predicted", "prediction", scale, 2.5, stale)))
+              *pieces_series(PIECES, S.line("predicted", "prediction", scale, 2.5, stale)),
+              *pieces_series(PIECES, S.line("window, not read", "muted", scale, 1.5, stale)))
     bands = ({"series": [1, 2], "fill": S.CSS["stale_band"] if stale else S.CSS["band"]},)
     scales = {"x": {"time": False, "range": [float(t_win[0]), float(t_fut[-1])]},
               "y": {"range": [-0.1, TWO_PI + 0.1]}}
     return data, series, bands, scales, S.axes("", "θ (rad)", scale, y_ticks=S.PI_TICKS_HANGING)
 
 
+def _read_and_unread(t: np.ndarray, y: np.ndarray, n: int, tail: int = 1) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                                                  tuple[np.ndarray, np.ndarray]]:
+    """Split a window's line ``t, y`` (its 30 steps and ``tail`` more: x0) into the part the
+    model read (the last ``n`` steps and the tail) and the part before (meeting it at its first
+    read step; empty when all 30 were read)."""
+    first = len(t) - tail - int(n)
+    read = (t[first:], y[first:])
+    unread = (t[:first + 1], y[:first + 1]) if first > 0 else (np.zeros(0), np.zeros(0))
+    return read, unread
+
+
 def torque_strip(r: IdentifyResult, scale: float = 1.0) -> tuple[tuple[np.ndarray, ...], tuple[dict, ...], dict, tuple[dict, ...]]:
     """Torques (N·m) on the same time axis (it carries the axis title for the θ plot above):
-    the window's, then the fresh ones applied from x0."""
+    the window's (grey where the model did not read it), then the fresh ones applied from x0."""
     dt = r.dt
     t_win = (np.arange(WINDOW) - WINDOW) * dt
     t_fut = np.arange(HORIZON) * dt
-    data = merge([(t_win, r.window_u[:, 0]), (t_fut, r.u_future[:, 0]), now_line(0.0, -2.0, 2.0)])
+    read, unread = _read_and_unread(t_win, r.window_u[:, 0], r.window_length, tail=0)
+    data = merge([read, (t_fut, r.u_future[:, 0]), now_line(0.0, -2.0, 2.0), unread])
     series = ({"label": "t (s)"}, S.line("u in the window", "torque", scale, 1.5),
-              S.line("u applied from now", "torque", scale, 1.5, dash=[5, 3]), S.line("", "now", scale, 1.5, dash=[4, 4]))
+              S.line("u applied from now", "torque", scale, 1.5, dash=[5, 3]), S.line("", "now", scale, 1.5, dash=[4, 4]),
+              S.line("u in the window, not read", "muted", scale, 1.5))
     scales = {"x": {"time": False, "range": [float(t_win[0]), float(HORIZON * dt)]}, "y": {"range": [-2.2, 2.2]}}
     return data, series, scales, S.axes("time t (s), 0 = now", "N·m", scale, strip=True)
 
@@ -85,8 +101,10 @@ def timeline_legend(r: IdentifyResult, scale: float = 1.0, caption: str | None =
     """The legend of :func:`timeline_plot` (HTML), after a caption: the parameters the plot
     ran with (default) or what is being computed."""
     caption = caption if caption is not None else f"ran with {ran_with(r.g, r.m, r.l, r.seed)}"
+    unread = [] if r.window_length >= WINDOW else [(f"not read (the model read the last {r.window_length} of {WINDOW})",
+                                                     "muted", "line")]
     return f'<div class="vc-caption">{caption}</div>' + S.legend_html(
-        [("window", "window", "line"), ("true", "truth", "line"), ("predicted", "prediction", "line"),
+        [("window", "window", "line"), *unread, ("true", "truth", "line"), ("predicted", "prediction", "line"),
          (f"posterior band (K = {r.samples})", "prediction", "band"), ("now", "now", "dash")], scale,
         note="θ from upright, π = hanging down")
 

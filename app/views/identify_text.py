@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from app.scenario import IdentifyResult
+import numpy as np
+
+from app.scenario import WINDOW, IdentifyResult
 from app.views.identify import window_oscillates
 
 
@@ -19,6 +21,15 @@ def frequency_markdown(r: IdentifyResult) -> str:
     lam = r.dominant_eigenvalue
     lam_txt = "" if lam is None else f"  \nλ* = {lam.real:.3f} {'+' if lam.imag >= 0 else '−'} {abs(lam.imag):.3f}i, |λ*| = {abs(lam):.3f}"
     return f"identified ω = **{w:.2f} rad/s** ({100.0 * (w - true) / true:+.0f} %)  \n{true_txt}{lam_txt}"
+
+
+def posterior_markdown(r: IdentifyResult) -> str:
+    """The posterior's width in words, rounded: the window length the model read, the mean
+    posterior std of d and the spread of the eigenvalue cloud."""
+    width = "n/a" if not np.isfinite(r.posterior_width) else f"{r.posterior_width:.3f}"
+    spread = "no samples (K = 0)" if not np.isfinite(r.eigenvalue_spread) else f"{r.eigenvalue_spread:.4f}"
+    return (f"identified from the last **{r.window_length} of {WINDOW}** steps · posterior width: mean σ(d) = "
+            f"**{width}** · eigenvalue cloud spread (RMS |λ − λ̄|) {spread}")
 
 
 def timing_markdown(r: IdentifyResult) -> str:

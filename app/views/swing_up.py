@@ -33,7 +33,9 @@ def mpc_progress(r: MPCResult, k: int) -> MPCProgress:
                        torques=r.torques[:k], costs=r.costs[:k], plan_theta=plan if has_plan else None,
                        plan_torque=r.plans_torque[plan_at] if has_plan else None,
                        solve_s=float(r.solve_times[plan_at]) if 0 <= plan_at < T else float("nan"),
-                       elapsed_s=float("nan"), reference=r.reference)
+                       elapsed_s=float("nan"), reference=r.reference,
+                       posterior_width=np.asarray(r.posterior_width)[:k] if len(r.posterior_width) else None,
+                       posterior_window=np.asarray(r.posterior_window)[:k] if len(r.posterior_window) else None)
 
 
 def reference_upto(p: MPCProgress) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

@@ -16,6 +16,8 @@ class PlanRecorder:
         self.controller = controller
         self.name = getattr(controller, "name", "controller")
         self.needs_history = getattr(controller, "needs_history", True)
+        if hasattr(controller, "min_history"):
+            self.min_history = controller.min_history
         self.plans: dict[int, tuple[np.ndarray, np.ndarray, float, bool]] = {}
         self.t = 0
 

@@ -107,11 +107,13 @@ def build_blueprint(timeline: str = L.STEP, eigenvalues: Sequence[complex] | Non
                            axis_y=rrb.ScalarAxis(range=(-2.2, 2.2)), time_ranges=whole),
         rrb.TimeSeriesView(name="cumulative cost: learned MPC, iLQR", origin=L.MPC_PLOTS,
                            contents=[L.MPC_COST_TOTAL, L.MPC_REFERENCE_COST_TOTAL], time_ranges=whole),
+        rrb.TimeSeriesView(name="posterior width σ(d) of each step's identification", origin=L.MPC_PLOTS,
+                           contents=[L.MPC_POSTERIOR_WIDTH], time_ranges=whole),
         rrb.Spatial3DView(name="plan at this step (x: steps ahead, z: θ rad, 0 = up / τ N·m)", origin=L.MPC_PLAN,
                           eye_controls=rrb.EyeControls3D(position=(12.0, -24.0, 0.0), look_target=(12.0, 0.0, 0.0),
                                                          eye_up=(0.0, 0.0, 1.0))),
         rrb.TextDocumentView(name="outcome", origin=L.MPC_OUTCOME),
-        row_shares=[3, 2, 2, 3, 2],
+        row_shares=[3, 2, 2, 2, 3, 2],
         name="MPC",
     )
     return explorer_blueprint(scene, identification, eigen, mpc, timeline)

@@ -61,6 +61,8 @@ entity path                                 archetype              meaning      
 ``/plots/mpc/reference/theta_up``           Scalars                the same, iLQR reference ⁴ mpc_step ²
 ``/plots/mpc/reference/torque``             Scalars                its torque (N·m) ⁴         mpc_step ²
 ``/plots/mpc/reference/cost_total``         Scalars                its cumulative cost ⁴      mpc_step ²
+``/plots/mpc/posterior/width``              Scalars                posterior width σ(d) ⁵     mpc_step ²
+``/plots/mpc/posterior/window``             Scalars                pairs it read ⁵            mpc_step ²
 ``/mpc/plan``                               ViewCoordinates        z up (plan plot frame)     static
 ``/mpc/plan/theta``                         LineStrips3D           plan θ vs steps ahead      mpc_step
 ``/mpc/plan/torque``                        LineStrips3D           plan τ vs steps ahead      mpc_step
@@ -85,7 +87,10 @@ entity path                                 archetype              meaning      
 
 ³ Wrapped so the goal (upright) is 0; NaN (a gap) where it wraps. ⁴ Only when the run carries
 the true-dynamics reference (``MPCResult.reference``: iLQR on the true parameters after the
-same excitation, logged at the same steps as the learned closed loop).
+same excitation, logged at the same steps as the learned closed loop). ⁵ The mean posterior std
+of the embedding d of the identification behind each step's torque and how many observed pairs
+it read (``MPCResult.posterior_width``/``posterior_window``; during the excitation those of the
+steps so far, the window growing from 1 to 30; step 0 has none), at steps ``m0 .. m0+T-1``.
 
 ``/run/timelines`` holds one 0 at ``step`` 0 and ``mpc_step`` 0, sent before anything else,
 so both timelines exist as soon as a viewer starts reading (the blueprint names one of them).
@@ -190,6 +195,9 @@ MPC_REFERENCE = "/plots/mpc/reference"
 MPC_REFERENCE_THETA_UP = "/plots/mpc/reference/theta_up"
 MPC_REFERENCE_TORQUE = "/plots/mpc/reference/torque"
 MPC_REFERENCE_COST_TOTAL = "/plots/mpc/reference/cost_total"
+MPC_POSTERIOR = "/plots/mpc/posterior"
+MPC_POSTERIOR_WIDTH = "/plots/mpc/posterior/width"
+MPC_POSTERIOR_WINDOW = "/plots/mpc/posterior/window"
 MPC = "/mpc"
 MPC_PLAN = "/mpc/plan"
 MPC_PLAN_THETA = "/mpc/plan/theta"

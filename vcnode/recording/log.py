@@ -332,6 +332,17 @@ def log_mpc_closed_loop(rec: rr.RecordingStream, states, torques, costs, m0: int
     log_pendulum_poses(rec, L.MPC_PENDULUM, states[:, 0], _steps(m0, n + 1), timeline=L.MPC_STEP)
 
 
+def log_mpc_posterior(rec: rr.RecordingStream, width, window=None, m0: int = 0) -> None:
+    """The posterior width (T,) (mean std of d, NaN where none) of the identification behind each
+    closed-loop step and, if given, the window length (T,) it read, at ``m0 .. m0+T-1``."""
+    width = _vector("posterior width", width)
+    both = (L.MPC_STEP, L.STEP)
+    log_scalars(rec, L.MPC_POSTERIOR_WIDTH, both, _steps(m0, len(width)), width)
+    if window is not None and len(window):
+        log_scalars(rec, L.MPC_POSTERIOR_WINDOW, both, _steps(m0, len(width)),
+                    _vector("posterior window", window, len(width)))
+
+
 def log_mpc_plan(rec: rr.RecordingStream, step: int, plan_theta, plan_torque, *,
                  length: float | None = None) -> None:
     """The plan made at closed-loop step ``step``: predicted θ (H+1,) rad from the current state
@@ -441,7 +452,9 @@ def log_identify_run(rec: rr.RecordingStream, result, t0: int = 0, frames=None) 
     log_identify_params(rec, result.g, result.m, result.l, omega_identified=result.identified_frequency,
                         omega_true=result.true_frequency, t0=t0, rmse_theta=float(result.rmse_theta),
                         seed=int(result.seed), samples=int(result.samples), solver=str(result.solver),
-                        in_distribution=bool(all(result.in_distribution.values())))
+                        in_distribution=bool(all(result.in_distribution.values())),
+                        window_length=int(getattr(result, "window_length", L.WINDOW)),
+                        posterior_width=float(getattr(result, "posterior_width", float("nan"))))
     log_timings(rec, result.timings, t0=t0)
     log_identify_summary(rec, result, t0=t0)
     if frames is not None:
@@ -456,6 +469,9 @@ def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
     log_pendulum_geometry(rec, L.MPC_PENDULUM, result.l, step=m0, timeline=L.MPC_STEP, color=MPC_COLOR)
     log_mpc_closed_loop(rec, states, result.torques, result.costs, m0=m0)
     log_mpc_plans(rec, result.plans_theta, result.plans_torque, length=result.l, m0=m0)
+    width = getattr(result, "posterior_width", None)
+    if width is not None and len(width):
+        log_mpc_posterior(rec, width, getattr(result, "posterior_window", None), m0=m0)
     extra: dict[str, float | int | bool | str] = {
         "success_rule": str(result.success_rule), "horizon": int(result.horizon),
         "excitation_steps": int(result.excitation_steps), "excitation": str(result.excitation),
