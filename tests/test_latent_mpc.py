@@ -200,3 +200,23 @@ def test_the_core_drives_a_cartpole_model_with_a_generic_task(cartpole_model):
     u_bad, after = ctrl.act_batch(bad, ep.u[:, -30:], ep.obs[:, -1])
     assert after.used_safe_action[0] and not after.used_safe_action[1:].any()
     np.testing.assert_array_equal(u_bad[0], info.plan[0, 1])  # the previous plan, shifted
+
+
+@pytest.mark.closed_loop
+def test_a_plan_does_not_depend_on_what_the_workspace_solved_before(shipped_predictor):
+    """OSQP adapts its step size rho during a solve and keeps it: without restoring it, the same
+    step planned after another episode differed by 3e-3 N·m (now 2e-10, rounding)."""
+    from vcnode.mpc.excitation import make_excitation
+    from vcnode.mpc.tasks import latent_mpc
+    from vcnode.systems.pendulum import Pendulum
+
+    params, start = np.array([[9.0, 1.1, 0.9], [12.0, 0.8, 1.1]]), np.array([[np.pi, 0.0], [1.0, -0.5]])
+    first = run_batch(Pendulum(), params, start, latent_mpc(shipped_predictor), steps=31,
+                      excitation=make_excitation("pump", 2, 0, 30), history=30)
+    window = (first.obs[:, :30], first.u[:, :30], first.obs[:, 30])
+    mpc = latent_mpc(shipped_predictor)
+    _, fresh = mpc.act_batch(*window)
+    run_batch(Pendulum(), params[::-1], start, mpc, steps=80, excitation=make_excitation("pump", 2, 0, 30), history=30)
+    mpc.reset(2)
+    _, again = mpc.act_batch(*window)
+    np.testing.assert_allclose(again.plan, fresh.plan, rtol=0, atol=1e-8)

@@ -53,7 +53,9 @@ def test_plans_are_as_close_to_the_recorded_ones_as_the_last_digits_allow(plans)
 
 def test_near_upright_the_plans_agree_closely(plans):
     """Where the task holds the pendulum (cos θ > 0.98) the plans agree to 1e-5 N·m in at least
-    90 % of the steps (when this was written 93 %; the perturbed observations: 65 %)."""
+    90 % of the steps (when this was written 93 %; 90.5 % since every OSQP solve starts from the
+    same rho on a fixed schedule, which the recorded plans' solves did not; the perturbed
+    observations: 65 %)."""
     ours, recorded, _ = plans
     cos = np.load(RECORDED)["obs"][:, 30:200, 0]
     near = cos > 0.98

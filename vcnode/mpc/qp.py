@@ -42,6 +42,13 @@ import scipy.sparse as sp
 from vcnode.mpc.condense import condense
 
 
+#: OSQP's initial ADMM step size (its default), restored before every solve
+RHO = 0.1
+#: ADMM iterations between rho updates; OSQP's default (0) derives it from timing the setup,
+#: which makes the iterates depend on the machine's speed
+ADAPTIVE_RHO_INTERVAL = 25
+
+
 @dataclass(frozen=True)
 class QPSettings:
     """OSQP settings used for every solve."""
@@ -233,6 +240,9 @@ class LatentQP:
                 ws.solver.update(Px=Px, q=q, Ax=Ax, l=l_all, u=u_all)
             else:  # the box bounds never change: only the cost is updated
                 ws.solver.update(Px=Px, q=q)
+            # OSQP adapts rho during a solve and keeps it: start every solve from the same rho, so
+            # a plan does not depend on what the workspace solved before it
+            ws.solver.update_settings(rho=RHO)
             warm = self.safe_plan(prev) if warm_plan is None else warm_plan
             y = self._last_dual.get(state_bounds)
             if warm_dual is not None:
@@ -298,6 +308,8 @@ class LatentQP:
             u_all,
             verbose=False,
             warm_starting=True,
+            rho=RHO,
+            adaptive_rho_interval=ADAPTIVE_RHO_INTERVAL,
             polishing=s.polish,
             eps_abs=s.eps_abs,
             eps_rel=s.eps_rel,
