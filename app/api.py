@@ -154,14 +154,17 @@ async def identify(body: IdentifyRequest, request: Request) -> Response:
 
 @router.post("/mpc", response_model=MPCResponse, responses=COMPUTE_ERRORS)
 async def mpc(body: MPCRequest, request: Request) -> Response:
-    """Swing the pendulum up from hanging down with the latent MPC (24-step plans): the
-    closed-loop trajectory, every plan, the running cost and success by the strict rule."""
+    """Swing the pendulum up from hanging down with the latent MPC (24-step plans) after
+    ``excitation_steps`` of model-free excitation (below 30 it identifies from the window it has,
+    which grows; a model that reads only whole windows answers 422 for K < 30): the closed-loop
+    trajectory, every plan, the running cost and success by the strict rule."""
     ctx = _ctx(request)
 
     def job(cancel: threading.Event) -> bytes:
         with ctx.sims.borrow() as sim:
             result = run_mpc(ctx.predictor, sim, body.g, body.m, body.l, seed=body.seed, steps=body.steps,
-                             excitation=body.excitation, should_stop=cancel.is_set)
+                             excitation=body.excitation, excitation_steps=body.excitation_steps,
+                             should_stop=cancel.is_set)
         if result.cancelled:
             raise ClientGone("stopped")
         return mpc_response(result).model_dump_json().encode()

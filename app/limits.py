@@ -18,7 +18,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
-from app.scenario import CARTPOLE_NOMINAL, CARTPOLE_UNITS, NOMINAL, SOLVERS, TRAINING_RANGE
+from app.scenario import (CARTPOLE_NOMINAL, CARTPOLE_UNITS, DEFAULT_EXCITATION_STEPS, NOMINAL, SOLVERS,
+                          TRAINING_RANGE)
+from vcnode.mpc.excitation import EXCITATION_STEPS
 
 #: how far the explorer lets each parameter go: 0.2–2 × nominal (g m/s², m kg, l m)
 EXPLORER_RANGE = (0.2, 2.0)
@@ -32,7 +34,10 @@ MAX_SAMPLES = 64
 MAX_SEED = 2**31 - 1
 #: how many of the window's last observed pairs an identification reads (steps)
 WINDOW_LENGTH_RANGE = (1, 30)
-#: closed-loop steps of one swing-up (0.05 s each; the first 30 excite)
+#: steps of model-free excitation before the swing-up's MPC acts (below 30 it identifies from the
+#: window it has, which grows; a model that reads only whole windows needs 30: app.scenario.run_mpc says so)
+EXCITATION_STEPS_RANGE = (1, EXCITATION_STEPS)
+#: closed-loop steps of one swing-up (0.05 s each; the first 30 at most excite)
 MPC_STEPS_RANGE = (31, 400)  # more than the 30 excitation steps
 #: how many characters of a refused value an error message quotes
 QUOTE_CHARS = 40
@@ -70,6 +75,9 @@ Samples = Annotated[int, Field(ge=0, le=MAX_SAMPLES, strict=True,
                                description="posterior samples K for the band and the cloud"), Whole]
 WindowLength = Annotated[int, Field(ge=WINDOW_LENGTH_RANGE[0], le=WINDOW_LENGTH_RANGE[1], strict=True,
                                     description="identify from the last N of the window's 30 observed pairs"), Whole]
+ExcitationSteps = Annotated[int, Field(ge=EXCITATION_STEPS_RANGE[0], le=EXCITATION_STEPS_RANGE[1], strict=True,
+                                       description="steps of model-free excitation before the MPC acts; below 30 "
+                                                   "it identifies from the window it has, which grows"), Whole]
 MPCSteps = Annotated[int, Field(ge=MPC_STEPS_RANGE[0], le=MPC_STEPS_RANGE[1], strict=True,
                                 description="closed-loop control steps (0.05 s each)"), Whole]
 
@@ -87,6 +95,7 @@ class Controls(BaseModel):
     samples: Samples = 16
     excitation: Excitation = "pump"
     window_length: WindowLength = WINDOW_LENGTH_RANGE[1]
+    excitation_steps: ExcitationSteps = DEFAULT_EXCITATION_STEPS
 
 
 # -- the cart-pole (g, m_cart, m_pole, l; the same rules) ---------------------------------------

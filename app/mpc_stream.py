@@ -10,11 +10,15 @@ solved with the true dynamics, marked stale when the controls move on, replayed 
   reference, :func:`app.scenario.run_reference`) in lockstep with it: each step carries the
   reference up to the same step, and the plots, the translucent black rod and both returns
   show the two side by side: the gap is the cost of identifying.
+- **Excitation steps.** K (1 … 30, :data:`app.scenario.DEFAULT_EXCITATION_STEPS` by default):
+  model-free pumping steps before the MPC acts; below 30 the controller identifies from the
+  window it has, which grows to 30 (a model that reads only whole windows refuses K < 30, and
+  the panel says why).
 - **Posterior width.** Below the torques: the mean posterior std of d of the identification
   behind each step (during the excitation that of the steps so far, the window growing from
   one step to 30) and the window length it read (:mod:`app.scenario.posterior_track`).
 - **Stale.** A finished swing-up is greyed and labelled with the parameters it ran with the
-  moment a control (g, m, l, seed, excitation) no longer matches them.
+  moment a control (g, m, l, seed, excitation, excitation steps) no longer matches them.
 
 Writes to the GUI and the scene happen under the tab's view lock.
 """
@@ -29,21 +33,28 @@ import numpy as np
 import viser
 
 from app import views
+from app.limits import EXCITATION_STEPS_RANGE
 from app.playback import Playback
 from app.scenario import MPC_HORIZON, MPC_STEPS, MPCProgress, MPCResult
 from app.scene import PendulumScene
 from app.session import Cancelled, ExplorerParams, Session
 from vcnode.mpc.excitation import EXCITATIONS
 
-STEP_MPC = """Swing-up from hanging down: 30 steps of excitation (*pump*: full torque along the
-velocity in the lower half; *perlin*: the seed's random torques), then at every step the
-controller re-identifies the system from the last 30 steps, plans 24 steps ahead with a
-quadratic program in the latent space, applies the first torque and repeats. Dashed black:
+STEP_MPC = """Swing-up from hanging down: K steps of excitation (*excitation steps K*, 30 by default;
+*pump*: full torque along the velocity in the lower half; *perlin*: the seed's random torques),
+then at every step the controller re-identifies the system from the last 30 steps (below 30:
+from all the steps so far, a window that grows), plans 24 steps ahead with a quadratic program
+in the latent space, applies the first torque and repeats. Dashed black:
 the same pendulum swung up by iLQR on the *true* equations (what a perfect identification
 could do). Success (strict): upright within 0.1 rad and 0.5 rad/s for the last 50 steps.
 Below the torques: how wide the posterior of each step's identification was (mean σ of the
-embedding d) and how many observed steps N it read: the window grows from 1 to 30 during the
-excitation, and a model whose posterior is calibrated grows surer as it does."""
+embedding d) and how many observed steps N it read: the window grows from 1 to 30 (during the
+excitation and, for K < 30, while the MPC acts), and a model whose posterior is calibrated grows
+surer as it does."""
+#: the excitation-steps control's label and its one-line explanation beside it
+EXCITATION_STEPS_LABEL = "excitation steps K"
+EXCITATION_STEPS_NOTE = ("steps of model-free pumping before the MPC acts; below 30 it identifies from the window it "
+                         "has, which grows")
 
 #: the fastest the stream redraws (s between frames; the last step is always drawn)
 STREAM_FRAME_S = 0.04
@@ -73,8 +84,13 @@ def _x_range(p: MPCProgress) -> list[float]:
 
 
 def mpc_key(p: ExplorerParams) -> tuple:
-    """What a swing-up depends on: g, m, l, seed and excitation."""
-    return (p.g, p.m, p.l, p.seed, p.excitation)
+    """What a swing-up depends on: g, m, l, seed, excitation and excitation steps."""
+    return (p.g, p.m, p.l, p.seed, p.excitation, p.excitation_steps)
+
+
+def _ran_extra(p: ExplorerParams) -> str:
+    """The swing-up's own controls, for :func:`app.views.ran_with`: ``, pump, K = 30``."""
+    return f", {p.excitation}, K = {p.excitation_steps}"
 
 
 class MPCStream:
@@ -91,9 +107,15 @@ class MPCStream:
 
     # -- construction ---------------------------------------------------------------------------
     def build_controls(self, gui: Any, params: ExplorerParams) -> None:
-        """The excitation choice and the buttons, in the control panel's current folder."""
-        self.excitation = gui.add_dropdown("excitation (first 30 steps)", EXCITATIONS, initial_value=params.excitation,
+        """The excitation choice, its steps K (with a line saying what they are) and the buttons,
+        in the control panel's current folder."""
+        self.excitation = gui.add_dropdown("excitation (first K steps)", EXCITATIONS, initial_value=params.excitation,
                                            hint="pump: energy pumping, model-free; perlin: seeded Perlin torques")
+        lo, hi = EXCITATION_STEPS_RANGE
+        self.excitation_steps = gui.add_slider(EXCITATION_STEPS_LABEL, min=lo, max=hi, step=1,
+                                               initial_value=params.excitation_steps,
+                                               marks=((lo, str(lo)), (hi, str(hi))), hint=EXCITATION_STEPS_NOTE)
+        self.excitation_steps_note = gui.add_markdown(EXCITATION_STEPS_NOTE)
         self.button = gui.add_button("Run MPC (swing-up)", icon=viser.Icon.PLAYER_PLAY,
                                      hint="the learned MPC, streamed, beside iLQR on the true dynamics")
         self.replay_button = gui.add_button("Replay the swing-up", icon=viser.Icon.PLAYER_PLAY, disabled=True)
@@ -143,8 +165,8 @@ class MPCStream:
             self._solve = []
             self.replay_button.disabled = True
             self.status.content = (f"⏳ **starting the swing-up**: step 0 / {MPC_STEPS} · "
-                                   f"{views.ran_with(p.g, p.m, p.l, p.seed, f', {p.excitation}')}")
-            self.draw(views.empty_progress(), stale=False, restyle=True)
+                                   f"{views.ran_with(p.g, p.m, p.l, p.seed, _ran_extra(p))}")
+            self.draw(views.empty_progress(excitation_steps=p.excitation_steps), stale=False, restyle=True)
         tab.client.flush()
         tab.toast("Run MPC", f"swing-up started ({MPC_STEPS} steps, streamed as it computes; "
                              f"{views.REFERENCE_LABEL} beside it)")
@@ -241,7 +263,7 @@ class MPCStream:
             r = self.result
             final = views.mpc_progress(r, len(r.torques))
             self.draw(final, stale=stale, restyle=True)
-            label = views.ran_with(ran.g, ran.m, ran.l, ran.seed, f", {ran.excitation}")
+            label = views.ran_with(ran.g, ran.m, ran.l, ran.seed, _ran_extra(ran))
             self.status.content = (f"⚠ **stale**: this swing-up ran with {label}; press **Run MPC** for the "
                                    f"current controls" if stale else views.mpc_markdown(final, r, self._solve))
         tab.session.note_view(mpc_stale=stale)

@@ -20,6 +20,7 @@ from app.limits import (  # noqa: F401  (re-exported: the names the app used bef
     PARAM_LIMITS,
     TRAINING_LIMITS,
     Excitation,
+    ExcitationSteps,
     Gravity,
     Length,
     Mass,
@@ -29,7 +30,7 @@ from app.limits import (  # noqa: F401  (re-exported: the names the app used bef
     Solver,
     WindowLength,
 )
-from app.scenario import IdentifyResult, MPCResult
+from app.scenario import DEFAULT_EXCITATION_STEPS, IdentifyResult, MPCResult
 
 
 class PendulumParams(BaseModel):
@@ -56,7 +57,8 @@ class MPCRequest(PendulumParams):
 
     steps: MPCSteps = 200
     excitation: Excitation = Field(
-        "pump", description="the first 30 steps: energy pumping (model-free) or Perlin torques drawn from seed")
+        "pump", description="the first excitation_steps: energy pumping (model-free) or Perlin torques drawn from seed")
+    excitation_steps: ExcitationSteps = DEFAULT_EXCITATION_STEPS
 
 
 class Problem(BaseModel):
@@ -196,6 +198,7 @@ class MPCResponse(BaseModel):
     dt: float
     horizon: int
     excitation: str
+    excitation_steps: int = Field(description="K: model-free steps before the MPC acted (its first plan is at step K)")
     in_distribution: dict[str, bool]
     states: list[list[float | None]] = Field(description="(T+1, 2) closed-loop (θ rad, θ̇ rad/s), start first")
     torques: list[float | None] = Field(description="(T,) applied torque, N·m")
@@ -219,7 +222,7 @@ def mpc_response(r: MPCResult) -> MPCResponse:
     """Plain JSON of an :class:`MPCResult`."""
     return MPCResponse(
         g=r.g, m=r.m, l=r.l, seed=r.seed, dt=r.dt, horizon=r.horizon, excitation=r.excitation,
-        in_distribution=r.in_distribution, states=_list(r.states), torques=_list(r.torques[:, 0]), costs=_list(r.costs),
+        excitation_steps=int(r.excitation_steps), in_distribution=r.in_distribution, states=_list(r.states), torques=_list(r.torques[:, 0]), costs=_list(r.costs),
         running_cost=_list(np.cumsum(r.costs)), total_cost=_num(r.total_cost), plans_theta=_list(r.plans_theta),
         plans_torque=_list(r.plans_torque.reshape(len(r.plans_torque), -1)), success=r.success,
         success_rule=r.success_rule, used_safe_action=[bool(v) for v in r.used_safe_action],

@@ -27,8 +27,8 @@ with the learned MPC (:class:`app.lockstep.Lockstep`): after MPC step k is strea
 view draws it and waits to keep real time) the reference takes its step k + 1, and the MPC
 computes its next step only once that is done, so the two never compete for the GIL; each
 streamed step carries the reference up to the same step, the finished result carries it
-whole. The reference depends on (g, m, l, seed, excitation) only, so it is kept for the last
-few of them (a kept one is carried whole from the first step). The tab's controller is built
+whole. The reference depends on (g, m, l, seed, excitation, excitation steps) only, so it is
+kept for the last few of them (a kept one is carried whole from the first step). The tab's controller is built
 and warmed up once, after its first identification (:meth:`Session.controller`), so a swing-up
 starts streaming at once.
 
@@ -56,6 +56,7 @@ from app.lockstep import Lockstep
 from vcnode.models.predictor import Predictor
 from vcnode.mpc.excitation import check_excitation
 from app.scenario import (
+    DEFAULT_EXCITATION_STEPS,
     NOMINAL,
     SOLVERS,
     IdentifyResult,
@@ -76,8 +77,9 @@ JobKind = Literal["identify", "mpc"]
 class ExplorerParams:
     """What a tab's controls say: g (m/s²), m (kg), l (m), the excitation seed, the solver of
     the prediction, the number of posterior samples, the swing-up's excitation
-    (``pump`` or ``perlin``, :mod:`vcnode.mpc.excitation`) and the window length N (identify
-    from the last N of the window's 30 pairs)."""
+    (``pump`` or ``perlin``, :mod:`vcnode.mpc.excitation`), the window length N (identify
+    from the last N of the window's 30 pairs) and the swing-up's excitation steps K (model-free
+    steps before the MPC acts, 1 … 30)."""
 
     g: float = NOMINAL["g"]
     m: float = NOMINAL["m"]
@@ -87,6 +89,7 @@ class ExplorerParams:
     samples: int = 16
     excitation: str = "pump"
     window_length: int = 30
+    excitation_steps: int = DEFAULT_EXCITATION_STEPS
 
     def __post_init__(self) -> None:
         if isinstance(self.solver, str) and self.solver not in SOLVERS:
@@ -114,7 +117,7 @@ class Cancelled(Exception):
     """A computation was abandoned because something newer was requested."""
 
 
-#: true-dynamics references kept per session (by g, m, l, seed, excitation)
+#: true-dynamics references kept per session (by g, m, l, seed, excitation, excitation steps)
 REFERENCE_CACHE = 8
 #: the longest a finished swing-up waits for its reference (s)
 REFERENCE_WAIT_S = 120.0
@@ -254,14 +257,14 @@ class Session:
             with self._lock:
                 return self._generation != generation or self._closed
 
-        key = (p.g, p.m, p.l, p.seed, p.excitation)
+        key = (p.g, p.m, p.l, p.seed, p.excitation, p.excitation_steps)
         with self._lock:
             cached = self._references.get(key)
 
         def solve_reference(report: Callable[[int, Any], None]) -> ReferenceResult:
             with self._reference_lock:  # one run at a time on the reference simulator
                 return run_reference(self._reference_sim, p.g, p.m, p.l, seed=p.seed, excitation=p.excitation,
-                                     should_stop=should_stop, on_progress=lambda r: report(len(r.torques), r))
+                                     excitation_steps=p.excitation_steps, should_stop=should_stop, on_progress=lambda r: report(len(r.torques), r))
 
         reference = None if cached is not None else Lockstep(solve_reference, name=f"reference-{self.session_id}")
 
@@ -278,7 +281,8 @@ class Session:
 
         try:
             mpc = run_mpc(self._predictor, self._sim, p.g, p.m, p.l, seed=p.seed, should_stop=should_stop,
-                          excitation=p.excitation, on_progress=progress, controller=self.controller())
+                          excitation=p.excitation, excitation_steps=p.excitation_steps, on_progress=progress,
+                          controller=self.controller())
         except BaseException:
             if reference is not None:
                 reference.stop()  # never left waiting for a turn
@@ -387,13 +391,14 @@ class Session:
         if mpc is not None:
             out["mpc"] = {"g": mpc.g, "m": mpc.m, "l": mpc.l, "success": mpc.success,
                           "total_cost": mpc.total_cost, "steps": int(len(mpc.torques)),
-                          "excitation": mpc.excitation,
+                          "excitation": mpc.excitation, "excitation_steps": int(mpc.excitation_steps),
                           "posterior_width": [_finite(v) for v in mpc.posterior_width],
                           "posterior_window": [int(v) for v in mpc.posterior_window]}
             ref = mpc.reference
             if ref is not None:
                 out["mpc"]["reference"] = {"controller": ref.controller, "g": ref.g, "m": ref.m, "l": ref.l,
-                                           "seed": ref.seed, "excitation": ref.excitation, "success": ref.success,
+                                           "seed": ref.seed, "excitation": ref.excitation,
+                                           "excitation_steps": int(ref.excitation_steps), "success": ref.success,
                                            "total_cost": ref.total_cost, "steps": int(len(ref.torques))}
         return out
 

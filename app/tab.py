@@ -5,8 +5,8 @@ the cart-pole's view is :mod:`app.cartpole_tab`), the lecture folder (presets, t
 layout and presentation-scale toggles, reset camera: :mod:`app.tab_lecture`), sliders for g, m, l (training range
 0.4–1.6 × nominal marked, 0.2–2 × allowed and flagged "out of distribution"), the seed,
 solver and posterior samples, the window length N (identify from the last N of the 30 observed
-steps; the readout below it gives the posterior's width and the eigenvalue cloud's spread), and
-the buttons. Three plot panels (:mod:`app.layout`): the
+steps; the readout below it gives the posterior's width and the eigenvalue cloud's spread), the
+swing-up's excitation and its steps K (:mod:`app.mpc_stream`), and the buttons. Three plot panels (:mod:`app.layout`): the
 window and the prediction on one time axis with the torques below, the eigenvalues near
 λ = 1 with the identified and true frequency, and the swing-up (:mod:`app.mpc_stream`). The
 scene (:mod:`app.scene`) shows the pendulum, ghosts of the predicted motion and the tip paths.
@@ -161,12 +161,14 @@ class ExplorerTab:
 
     def _controls(self) -> dict[str, Any]:
         return {**self.sliders, "seed": self.seed, "solver": self.solver, "samples": self.samples,
-                "window_length": self.window_length, "excitation": self.mpc.excitation}
+                "window_length": self.window_length, "excitation": self.mpc.excitation,
+                "excitation_steps": self.mpc.excitation_steps}
 
     def _wire_callbacks(self) -> None:
         controls = self._controls()
         for name, handle in controls.items():
-            handle.on_update(tab_controls.control_callback(self._changed, name, handle, identify=name != "excitation"))
+            handle.on_update(tab_controls.control_callback(self._changed, name, handle,
+                                                           identify=name not in tab_controls.SWING_UP_CONTROLS))
         # a value the tab sent while its GUI was being built reached the control but no callback
         p = self.session.params
         early = {name: handle.value for name, handle in controls.items() if handle.value != getattr(p, name)}
@@ -225,6 +227,7 @@ class ExplorerTab:
         self.samples.value = p.samples
         self.window_length.value = p.window_length
         self.mpc.excitation.value = p.excitation
+        self.mpc.excitation_steps.value = p.excitation_steps
 
     def _next_seed(self) -> None:
         tab_controls.next_seed(self, "torques")

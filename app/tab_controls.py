@@ -19,6 +19,8 @@ from app.limits import MAX_SAMPLES, MAX_SEED
 from app.scenario import SOLVERS
 
 REFUSED = "**⚠ refused:** {}"
+#: controls that only the swing-up reads: a change marks it stale and identifies nothing anew
+SWING_UP_CONTROLS = ("excitation", "excitation_steps")
 
 
 def control_callback(changed: Callable[..., None], name: str, handle: Any,

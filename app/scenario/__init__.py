@@ -59,7 +59,14 @@ from app.scenario.common import (
 )
 from app.scenario.identify import IdentifyResult, excitation, run_identify
 from app.scenario.reference import ReferenceResult, run_reference
-from app.scenario.swing_up import MPCProgress, MPCResult, run_mpc, swing_up_controller
+from app.scenario.swing_up import (
+    DEFAULT_EXCITATION_STEPS,
+    MPCProgress,
+    MPCResult,
+    check_excitation_steps,
+    run_mpc,
+    swing_up_controller,
+)
 
 __all__ = [
     "CARTPOLE_EXCITATION_STEPS", "CARTPOLE_MPC_HORIZON", "CARTPOLE_MPC_STEPS", "CARTPOLE_NOMINAL", "CARTPOLE_PARAMS",
@@ -67,8 +74,9 @@ __all__ = [
     "CartPoleIdentifyResult", "CartPoleMPCProgress", "CartPoleMPCResult", "CartPoleReferenceResult", "CartPoleSim",
     "cartpole_controller", "cartpole_excitation", "cartpole_in_training_range", "pole_frequency",
     "run_cartpole_identify", "run_cartpole_mpc", "run_cartpole_reference",
-    "HORIZON", "MPC_HORIZON", "MPC_STEPS", "NOMINAL", "SOLVERS", "SUCCESS_RULE", "TRAINING_RANGE", "WINDOW",
-    "IdentifyResult", "MPCProgress", "MPCResult", "PendulumSim", "ReferenceResult", "excitation",
+    "DEFAULT_EXCITATION_STEPS", "HORIZON", "MPC_HORIZON", "MPC_STEPS", "NOMINAL", "SOLVERS", "SUCCESS_RULE",
+    "TRAINING_RANGE", "WINDOW", "IdentifyResult", "MPCProgress", "MPCResult", "PendulumSim", "ReferenceResult",
+    "check_excitation_steps", "excitation",
     "in_training_range", "observe", "run_identify", "run_mpc", "run_reference", "simulate", "swing_up_controller",
     "swing_up_success",
 ]

@@ -58,11 +58,12 @@ def run_reference(
     should_stop: Callable[[], bool] | None = None,
     on_step: Callable[[int], None] | None = None,
     on_progress: Callable[[ReferenceResult], None] | None = None,
+    excitation_steps: int | None = None,
 ) -> ReferenceResult:
     """The swing-up of :func:`run_mpc` solved with the true dynamics: the same start (hanging
-    down at rest), the same ``excitation`` for the first 30 steps, then the box-constrained
-    iLQR reference (:class:`vcnode.mpc.reference_ilqr.ILQRController`, horizon 24, the same
-    stage cost) on the true g (m/s²), m (kg), l (m). ``sim``: the simulator the pendulum
+    down at rest), the same ``excitation`` for the first ``excitation_steps`` (1 … 30, as the
+    swing-up's; None: 30), then the box-constrained iLQR reference
+    (:class:`vcnode.mpc.reference_ilqr.ILQRController`, horizon 24, the same stage cost) on the true g (m/s²), m (kg), l (m). ``sim``: the simulator the pendulum
     runs on (None: the exact Pendulum-v1 equations, :class:`vcnode.systems.pendulum.Pendulum`,
     which the MuJoCo simulator in ``compatible`` mode reproduces). ``on_step(t)`` (optional)
     is called after every step (progress bars), then ``on_progress(ReferenceResult)`` (optional)
@@ -72,15 +73,18 @@ def run_reference(
     from vcnode.mpc.excitation import make_excitation
     from vcnode.mpc.reference_ilqr import ILQRController
 
+    n_exc = EXCITATION_STEPS if excitation_steps is None else excitation_steps
+    if isinstance(n_exc, bool) or not isinstance(n_exc, int) or not 1 <= n_exc <= EXCITATION_STEPS:
+        raise ValueError(f"excitation_steps: must be a whole number within 1–{EXCITATION_STEPS}, got {n_exc!r}")
     t_start = time.perf_counter()
     params = np.array([[g, m, l]], dtype=np.float64)
     start = np.array([[np.pi, 0.0]])
     if sim is not None:
         sim.set_params(float(g), float(m), float(l))  # validates before anything runs
     system = SimSystem(sim, start[0])
-    excite = make_excitation(excitation, 1, int(seed), EXCITATION_STEPS)
+    excite = make_excitation(excitation, 1, int(seed), n_exc)
     base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), excitation=excitation,
-                excitation_steps=EXCITATION_STEPS)
+                excitation_steps=n_exc)
 
     def after_step(t: int) -> None:
         if on_step is not None:

@@ -3,10 +3,10 @@ every plan kept, each step streamed as it is computed."""
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,14 +22,19 @@ from vcnode.systems.pendulum import Pendulum, theta_from_obs
 if TYPE_CHECKING:
     from vcnode.mpc.core import LatentMPC
 
+#: steps of model-free excitation before the latent MPC acts, by default (the tab's and the API's
+#: default; 1 … 30 are allowed where the model reads any window length, :func:`check_excitation_steps`)
+DEFAULT_EXCITATION_STEPS = 30
+
 
 @dataclass
 class MPCResult:
     """One closed-loop swing-up (:func:`run_mpc`). T = ``steps``, H = ``horizon`` (24).
 
-    Steps ``0 … 29`` apply the model-free excitation ``excitation`` (the controller needs 30
-    observed pairs to identify; :mod:`vcnode.mpc.excitation`); from step 30 on the latent
-    MPC acts. Arrays float64.
+    Steps ``0 … K-1`` (K = ``excitation_steps``, 30 by default) apply the model-free excitation
+    ``excitation`` (:mod:`vcnode.mpc.excitation`); from step K on the latent MPC acts, identifying
+    from the last ``min(t, 30)`` observed pairs (below 30 from the window it has, which grows).
+    Arrays float64.
     """
 
     g: float
@@ -70,7 +75,8 @@ class MPCResult:
     """the same task solved with the true dynamics (:func:`run_reference`), when it was run"""
     posterior_width: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(T,) mean posterior std of d of the identification behind each step's torque; during the
-    excitation that of the steps so far (K = min(t, 30); NaN at t = 0). See :mod:`app.scenario.posterior_track`"""
+    excitation that of the steps so far; the window is ``min(t, 30)`` pairs throughout, from step
+    ``excitation_steps`` on the one the controller was handed (NaN at t = 0). See :mod:`app.scenario.posterior_track`"""
     posterior_window: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     """(T,) observed pairs that identification read (0 at t = 0)"""
 
@@ -91,8 +97,9 @@ class MPCProgress:
 
     Arrays float64: ``states (k+1, 2)`` (θ continuous, rad; θ̇ rad/s), ``torques (k, 1)`` N·m,
     ``costs (k,)``; ``plan_theta (H+1,)`` / ``plan_torque (H, 1)`` the plan made at step
-    ``k - 1`` (None during the excitation); ``solve_s`` its identify + QP seconds (NaN during
-    the excitation); ``elapsed_s`` wall-clock seconds since the episode started."""
+    ``k - 1`` (None during the excitation, the first ``excitation_steps``); ``solve_s`` its
+    identify + QP seconds (NaN during the excitation); ``elapsed_s`` wall-clock seconds since the
+    episode started."""
 
     k: int
     steps: int
@@ -126,6 +133,26 @@ def swing_up_controller(predictor: Predictor) -> LatentMPC:
     return latent_mpc(predictor, "pendulum", {} if calibrated else {"embedding_shift": 0.0}, horizon=MPC_HORIZON)
 
 
+def check_excitation_steps(excitation_steps: object, controller: object | None = None) -> int:
+    """``excitation_steps`` as an int, or ``ValueError`` naming it: a whole number (not a bool)
+    within ``1 … 30`` and, given the ``controller``, at least the steps it needs before it plans
+    (:func:`vcnode.mpc.closed_loop.needed_prefix`: 1 where its model reads any window length, else 30)."""
+    from vcnode.mpc.closed_loop import EXCITATION_STEPS, needed_prefix
+
+    k = excitation_steps
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral):
+        raise ValueError(f"excitation_steps: must be a whole number of steps (1–{EXCITATION_STEPS}), got {k!r}")
+    k = int(k)
+    if not 1 <= k <= EXCITATION_STEPS:
+        raise ValueError(f"excitation_steps: must be within 1–{EXCITATION_STEPS}, got {k}")
+    if controller is not None:
+        need = needed_prefix(controller, EXCITATION_STEPS)
+        if k < need:
+            raise ValueError(f"excitation_steps: {k} is too short for this model: it identifies from at least {need} "
+                             f"steps (a model that reads any window length needs 1)")
+    return k
+
+
 def run_mpc(
     predictor: Predictor,
     sim: PendulumSim,
@@ -138,15 +165,19 @@ def run_mpc(
     controller=None,
     excitation: str = "pump",
     on_progress: Callable[[MPCProgress], None] | None = None,
+    excitation_steps: int = DEFAULT_EXCITATION_STEPS,
 ) -> MPCResult:
     """Closed-loop swing-up with the latent MPC (:class:`vcnode.mpc.core.LatentMPC` on the pendulum task,
     24-step plans) on the simulator with g (m/s²), m (kg), l (m).
 
     The episode is :func:`vcnode.mpc.closed_loop.run_batch`'s: start hanging down at rest
-    (θ = π, θ̇ = 0), 30 steps of model-free excitation so the controller has its 30 observed
-    pairs (``excitation``: ``pump``, energy pumping, the evaluation's default; or ``perlin``,
-    torques drawn from ``seed``; :mod:`vcnode.mpc.excitation`), then at every step the controller identifies
-    from the last 30 pairs, solves the QP and applies the first torque. Every plan is kept
+    (θ = π, θ̇ = 0), ``excitation_steps`` K (1 … 30, :data:`DEFAULT_EXCITATION_STEPS` by default)
+    steps of model-free excitation (``excitation``: ``pump``, energy pumping, the evaluation's
+    default; or ``perlin``, torques drawn from ``seed``; :mod:`vcnode.mpc.excitation`), then at every
+    step the controller identifies from the last ``min(t, 30)`` pairs (K < 30: from the window it
+    has, which grows to 30; ``ValueError`` naming ``excitation_steps`` when K is out of range or
+    below what the controller needs, :func:`check_excitation_steps`), solves the QP and applies the
+    first torque. Every plan is kept
     (torques, and θ decoded from the planned latents), and so is the posterior width of every
     step's identification (:class:`~app.scenario.posterior_track.PosteriorTrack`:
     ``posterior_width``, ``posterior_window``). ``should_stop()`` (optional) is asked
@@ -159,11 +190,13 @@ def run_mpc(
     from vcnode.mpc.closed_loop import EXCITATION_STEPS, run_batch
     from vcnode.mpc.excitation import make_excitation
 
+    n_exc = check_excitation_steps(excitation_steps)
     if steps <= EXCITATION_STEPS:
         raise ValueError(f"an MPC episode needs more than the {EXCITATION_STEPS} excitation steps, got steps={steps}")
     t_start = time.perf_counter()
     if controller is None:
         controller = swing_up_controller(predictor)
+    check_excitation_steps(n_exc, controller)
     horizon = int(controller.config.horizon)
     tap = PlanRecorder(controller)
     track = PosteriorTrack(tap, predictor)
@@ -178,17 +211,17 @@ def run_mpc(
             states, torques, _ = system.so_far()
             track.fill(t, observe(states), torques)
         if on_progress is not None:
-            on_progress(_progress(predictor, system, tap, track, t, steps, horizon, t_start))
+            on_progress(_progress(predictor, system, tap, track, t, steps, horizon, t_start, n_exc))
         if should_stop is not None and should_stop():
             raise Stop
 
     params = np.array([[g, m, l]], dtype=np.float64)
-    excite = make_excitation(excitation, 1, int(seed), EXCITATION_STEPS)  # ValueError for an unknown kind
+    excite = make_excitation(excitation, 1, int(seed), n_exc)  # ValueError for an unknown kind
     base = dict(g=float(g), m=float(m), l=float(l), seed=int(seed), dt=float(Pendulum.dt), horizon=horizon,
-                excitation_steps=EXCITATION_STEPS, excitation=excitation, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
+                excitation_steps=n_exc, excitation=excitation, success_rule=SUCCESS_RULE, in_distribution=in_training_range(g, m, l))
     try:
         episode = run_batch(system, params, start, track, steps=steps, excitation=excite,
-                            on_step=on_step)
+                            history=EXCITATION_STEPS, on_step=on_step)
     except Stop:
         empty = np.zeros((0,))
         return MPCResult(states=np.zeros((0, 2)), obs=np.zeros((0, 3)), torques=np.zeros((0, 1)), costs=empty,
@@ -230,10 +263,8 @@ def run_mpc(
 
 
 def _progress(predictor: Predictor, system: SimSystem, tap: PlanRecorder, track: PosteriorTrack, t: int, steps: int,
-              horizon: int, t_start: float) -> MPCProgress:
+              horizon: int, t_start: float, excitation_steps: int) -> MPCProgress:
     """The loop after step ``t`` (0-based) as an :class:`MPCProgress`, its plan decoded."""
-    from vcnode.mpc.closed_loop import EXCITATION_STEPS
-
     states, torques, costs = system.so_far()
     width, window = track.arrays(t + 1)
     plan_theta = plan_torque = None
@@ -245,7 +276,7 @@ def _progress(predictor: Predictor, system: SimSystem, tap: PlanRecorder, track:
             decoded = predictor.decode(np.asarray(z, dtype=np.float32))
             theta_now = states[t, 0]
             plan_theta = np.concatenate([[theta_now], continue_angle(theta_from_obs(decoded), theta_now)])
-    return MPCProgress(k=t + 1, steps=steps, dt=float(Pendulum.dt), excitation_steps=EXCITATION_STEPS, states=states,
+    return MPCProgress(k=t + 1, steps=steps, dt=float(Pendulum.dt), excitation_steps=excitation_steps, states=states,
                        torques=torques, costs=costs, plan_theta=plan_theta,
                        plan_torque=plan_torque, solve_s=float(solve_s), elapsed_s=time.perf_counter() - t_start,
                        posterior_width=width, posterior_window=window)

@@ -9,15 +9,15 @@ import math
 import numpy as np
 
 from app import plot_style as S
-from app.scenario import MPC_STEPS, MPCProgress, MPCResult
+from app.scenario import DEFAULT_EXCITATION_STEPS, MPC_STEPS, MPCProgress, MPCResult
 from app.views.cost_plot import running_cost_plot
 from app.views.labels import REFERENCE_LABEL
 from app.views.lines import MPC_PIECES, PIECES, TWO_PI, merge, now_line, pieces, pieces_series, wrap_upright
 
 
-def empty_progress(steps: int = MPC_STEPS) -> MPCProgress:
+def empty_progress(steps: int = MPC_STEPS, excitation_steps: int = DEFAULT_EXCITATION_STEPS) -> MPCProgress:
     """The swing-up before its first step: the rod hanging down at rest."""
-    return MPCProgress(k=0, steps=steps, dt=0.05, excitation_steps=30, states=np.array([[np.pi, 0.0]]),
+    return MPCProgress(k=0, steps=steps, dt=0.05, excitation_steps=excitation_steps, states=np.array([[np.pi, 0.0]]),
                        torques=np.zeros((0, 1)), costs=np.zeros(0), plan_theta=None, plan_torque=None,
                        solve_s=float("nan"), elapsed_s=0.0)
 

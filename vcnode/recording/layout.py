@@ -90,7 +90,10 @@ the true-dynamics reference (``MPCResult.reference``: iLQR on the true parameter
 same excitation, logged at the same steps as the learned closed loop). ⁵ The mean posterior std
 of the embedding d of the identification behind each step's torque and how many observed pairs
 it read (``MPCResult.posterior_width``/``posterior_window``; during the excitation those of the
-steps so far, the window growing from 1 to 30; step 0 has none), at steps ``m0 .. m0+T-1``.
+steps so far, the window growing from 1 to 30; with ``excitation_steps`` K < 30 the steps from K
+on are the controller's own, its window still growing to 30; step 0 has none), at steps
+``m0 .. m0+T-1``. The MPC's plans (``/mpc/plan/*``) start at step ``m0+K``; ``/mpc/summary``
+holds K as ``excitation_steps``.
 
 ``/run/timelines`` holds one 0 at ``step`` 0 and ``mpc_step`` 0, sent before anything else,
 so both timelines exist as soon as a viewer starts reading (the blueprint names one of them).

@@ -398,12 +398,14 @@ def log_mpc_reference(rec: rr.RecordingStream, states, torques, costs, m0: int =
 
 def mpc_outcome_markdown(success: bool, total_cost: float, success_rule: str, *, excitation: str,
                          reference_cost: float | None = None, reference_success: bool | None = None,
-                         g: float, m: float, l: float) -> str:  # noqa: E741
+                         g: float, m: float, l: float, excitation_steps: int | None = None) -> str:  # noqa: E741
     """The outcome of a swing-up in words, rounded: success, Gymnasium's return (minus the
-    summed cost) and, with a reference, its return and the cost of identifying."""
+    summed cost) and, with a reference, its return and the cost of identifying; with
+    ``excitation_steps`` K, how many steps the excitation ran before the MPC acted."""
     verdict = "✓ swung up and held" if success else "✗ not swung up"
+    steps = "" if excitation_steps is None else f" for {int(excitation_steps)} step{'' if excitation_steps == 1 else 's'}"
     lines = [f"**{verdict}** ({success_rule})", "",
-             f"- g = {g:.2f} m/s², m = {m:.2f} kg, l = {l:.2f} m, excitation {excitation}",
+             f"- g = {g:.2f} m/s², m = {m:.2f} kg, l = {l:.2f} m, excitation {excitation}{steps}",
              f"- return, learned MPC: **{-total_cost:.1f}**"]
     if reference_cost is not None:
         mark = "✓" if reference_success else "✗"
@@ -463,8 +465,9 @@ def log_identify_run(rec: rr.RecordingStream, result, t0: int = 0, frames=None) 
 
 def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
     """Everything of one closed loop from the fields of :class:`app.scenario.MPCResult`:
-    states, torques, costs, the rod, every plan (excitation steps have none) and the outcome,
-    at closed-loop steps ``m0 .. m0+T``."""
+    states, torques, costs, the rod, every plan (the first ``result.excitation_steps``, the
+    excitation, have none; the MPC plans from that step on) and the outcome, at closed-loop steps
+    ``m0 .. m0+T``."""
     states = np.asarray(result.states, dtype=np.float64)
     log_pendulum_geometry(rec, L.MPC_PENDULUM, result.l, step=m0, timeline=L.MPC_STEP, color=MPC_COLOR)
     log_mpc_closed_loop(rec, states, result.torques, result.costs, m0=m0)
@@ -492,4 +495,5 @@ def log_mpc_run(rec: rr.RecordingStream, result, m0: int = 0) -> None:
         bool(result.success), total, str(result.success_rule), excitation=str(result.excitation),
         reference_cost=float(np.sum(ref.costs)) if ref is not None and len(ref.torques) else None,
         reference_success=bool(ref.success) if ref is not None else None,
-        g=float(result.g), m=float(result.m), l=float(result.l)), media_type=rr.MediaType.MARKDOWN))
+        g=float(result.g), m=float(result.m), l=float(result.l), excitation_steps=int(result.excitation_steps)),
+        media_type=rr.MediaType.MARKDOWN))
