@@ -39,6 +39,7 @@ def anyk():
 # -- vcnode.models.posterior_width -------------------------------------------------------------
 def test_width_and_spread_on_arrays_whose_answer_is_known() -> None:
     assert posterior_width(np.array([[0.1, 0.3], [1.0, 2.0]])).tolist() == pytest.approx([0.2, 1.5])
+    assert np.isnan(posterior_width(np.zeros((2, 0)))).all()  # no embedding: no width, and no warning
     mean = np.array([0.9 + 0.1j, 0.9 - 0.1j, 0.5])
     assert eigenvalue_spread(np.tile(mean, (4, 1)), mean) == 0.0  # draws equal to the mean
     # every draw 0.01 from its nearest mean eigenvalue, whatever its order

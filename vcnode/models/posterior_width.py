@@ -21,8 +21,12 @@ FULL_WINDOW = 30
 
 
 def posterior_width(d_std: np.ndarray) -> np.ndarray:
-    """Mean posterior standard deviation over the embedding: ``d_std (..., E) -> (...)`` float64."""
-    return np.mean(np.asarray(d_std, dtype=np.float64), axis=-1)
+    """Mean posterior standard deviation over the embedding: ``d_std (..., E) -> (...)`` float64;
+    NaN where E = 0 (a deterministic model, e.g. CNODE, has no posterior)."""
+    d_std = np.asarray(d_std, dtype=np.float64)
+    if d_std.shape[-1] == 0:
+        return np.full(d_std.shape[:-1], np.nan)
+    return np.mean(d_std, axis=-1)
 
 
 def eigenvalue_spread(samples: np.ndarray, mean: np.ndarray) -> float:
