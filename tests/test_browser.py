@@ -10,7 +10,6 @@ recordings are listed while open and complete after SIGTERM.
 
 from __future__ import annotations
 
-import shutil
 import signal
 import time
 import urllib.request
@@ -21,13 +20,12 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import sync_playwright
+from chromium import chromium_context
 from serve_process import get_json, start_serve, wait_for
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     recordings = tmp_path_factory.mktemp("recordings")
@@ -52,80 +50,73 @@ def _blankness(path: Path) -> tuple[float, int]:
 @pytest.mark.slow  # about a minute: chromium parses viser's client for ~15 s under SwiftShader
 def test_explorer_in_chromium(server: dict[str, Any], tmp_path: Path) -> None:
     url = server["url"]
-    chromium = shutil.which("chromium")
-    assert chromium, "Debian's chromium is needed: apt-get install -y chromium (scripts/test.sh does it)"
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=chromium, headless=True,
-                                                   args=CHROMIUM_FLAGS, viewport={"width": 1400, "height": 1000})
-        try:
-            page = ctx.new_page()
-            page.goto(url + "/")
-            assert "explorer" in page.title() and page.locator("iframe#viser").count() == 1
-            first = wait_for("the viser client to connect and identify",
-                          lambda: [s for s in _sessions(url) if s["identify_count"] >= 1])[0]
-            before = first["identify"]
-            assert first["params"]["g"] == pytest.approx(10.0) and before["g"] == pytest.approx(10.0)
+    with chromium_context(tmp_path / "profile", 1400, 1000) as ctx:
+        page = ctx.new_page()
+        page.goto(url + "/")
+        assert "explorer" in page.title() and page.locator("iframe#viser").count() == 1
+        first = wait_for("the viser client to connect and identify",
+                      lambda: [s for s in _sessions(url) if s["identify_count"] >= 1])[0]
+        before = first["identify"]
+        assert first["params"]["g"] == pytest.approx(10.0) and before["g"] == pytest.approx(10.0)
 
-            viser = page.frame_locator("#viser")
-            gravity = viser.locator("[role=slider]").first
-            gravity.focus()
-            for _ in range(3):
-                gravity.press("ArrowRight")
+        viser = page.frame_locator("#viser")
+        gravity = viser.locator("[role=slider]").first
+        gravity.focus()
+        for _ in range(3):
+            gravity.press("ArrowRight")
 
-            def moved() -> dict[str, Any] | None:
-                s = next(s for s in _sessions(url) if s["id"] == first["id"])
-                ident = s.get("identify", {})
-                return s if abs(ident.get("g", 0.0) - 10.3) < 1e-6 and not s["busy"] else None
+        def moved() -> dict[str, Any] | None:
+            s = next(s for s in _sessions(url) if s["id"] == first["id"])
+            ident = s.get("identify", {})
+            return s if abs(ident.get("g", 0.0) - 10.3) < 1e-6 and not s["busy"] else None
 
-            after = wait_for("the identification for g = 10.3", moved)
-            assert after["params"]["g"] == pytest.approx(10.3)
-            ident = after["identify"]
-            assert ident["eigenvalues"] != before["eigenvalues"]
-            assert ident["pred_theta"] != before["pred_theta"]
-            assert ident["true_frequency"] == pytest.approx(np.sqrt(3 * 10.3 / 2))
+        after = wait_for("the identification for g = 10.3", moved)
+        assert after["params"]["g"] == pytest.approx(10.3)
+        ident = after["identify"]
+        assert ident["eigenvalues"] != before["eigenvalues"]
+        assert ident["pred_theta"] != before["pred_theta"]
+        assert ident["true_frequency"] == pytest.approx(np.sqrt(3 * 10.3 / 2))
 
-            # the page lists this tab's recording (open, still being written); at ≥ 1400 px the
-            # lecture layout folds the model card and recordings away: unfold them
-            if "side-folded" in page.evaluate("document.body.className"):
-                page.click("#toggle-side")
-            page.click("#refresh-recordings")
-            page.wait_for_selector("#recordings a", timeout=10_000)
-            listed = get_json(f"{url}/api/recordings")["recordings"]
-            assert any(r["active"] for r in listed)
-            href = page.locator("#recordings a").first.get_attribute("href")
-            with urllib.request.urlopen(url + href, timeout=10) as r:  # the download link works
-                assert r.status == 200 and len(r.read()) > 0
+        # the page lists this tab's recording (open, still being written); at ≥ 1400 px the
+        # lecture layout folds the model card and recordings away: unfold them
+        if "side-folded" in page.evaluate("document.body.className"):
+            page.click("#toggle-side")
+        page.click("#refresh-recordings")
+        page.wait_for_selector("#recordings a", timeout=10_000)
+        listed = get_json(f"{url}/api/recordings")["recordings"]
+        assert any(r["active"] for r in listed)
+        href = page.locator("#recordings a").first.get_attribute("href")
+        with urllib.request.urlopen(url + href, timeout=10) as r:  # the download link works
+            assert r.status == 200 and len(r.read()) > 0
 
-            # the 3D view is drawn
-            time.sleep(1.0)
-            shot = tmp_path / "explorer.png"
-            page.screenshot(path=str(shot))
-            canvas = tmp_path / "canvas.png"
-            viser.locator("canvas").first.screenshot(path=str(canvas))
-            std, colours = _blankness(canvas)
-            assert std > 5.0 and colours > 50, f"canvas looks blank: std {std:.1f}, {colours} colours ({shot})"
+        # the 3D view is drawn
+        time.sleep(1.0)
+        shot = tmp_path / "explorer.png"
+        page.screenshot(path=str(shot))
+        canvas = tmp_path / "canvas.png"
+        viser.locator("canvas").first.screenshot(path=str(canvas))
+        std, colours = _blankness(canvas)
+        assert std > 5.0 and colours > 50, f"canvas looks blank: std {std:.1f}, {colours} colours ({shot})"
 
-            # a second tab has its own session and state
-            page2 = ctx.new_page()
-            page2.goto(url + "/")
-            second = wait_for("the second tab", lambda: [s for s in _sessions(url)
-                                                      if s["id"] != first["id"] and s["identify_count"] >= 1])[0]
-            assert second["params"]["g"] == pytest.approx(10.0)
-            mine = next(s for s in _sessions(url) if s["id"] == first["id"])
-            assert mine["params"]["g"] == pytest.approx(10.3)
+        # a second tab has its own session and state
+        page2 = ctx.new_page()
+        page2.goto(url + "/")
+        second = wait_for("the second tab", lambda: [s for s in _sessions(url)
+                                                  if s["id"] != first["id"] and s["identify_count"] >= 1])[0]
+        assert second["params"]["g"] == pytest.approx(10.0)
+        mine = next(s for s in _sessions(url) if s["id"] == first["id"])
+        assert mine["params"]["g"] == pytest.approx(10.3)
 
-            # the swing-up runs from the GUI
-            mpc_button = viser.locator("button", has_text="Run MPC")
-            mpc_button.focus()
-            mpc_button.press("Enter")
-            done = wait_for("the MPC episode", lambda: next(
-                (s for s in _sessions(url) if s["id"] == first["id"] and s["mpc_count"] >= 1), None), timeout=90)
-            assert done["mpc"]["steps"] == 200 and done["mpc"]["g"] == pytest.approx(10.3)
-            assert done["mpc"]["excitation"] == "pump"
-            time.sleep(2.0)  # playback: plan and trail in the scene
-            page.screenshot(path=str(tmp_path / "explorer_mpc.png"))
-        finally:
-            ctx.close()
+        # the swing-up runs from the GUI
+        mpc_button = viser.locator("button", has_text="Run MPC")
+        mpc_button.focus()
+        mpc_button.press("Enter")
+        done = wait_for("the MPC episode", lambda: next(
+            (s for s in _sessions(url) if s["id"] == first["id"] and s["mpc_count"] >= 1), None), timeout=90)
+        assert done["mpc"]["steps"] == 200 and done["mpc"]["g"] == pytest.approx(10.3)
+        assert done["mpc"]["excitation"] == "pump"
+        time.sleep(2.0)  # playback: plan and trail in the scene
+        page.screenshot(path=str(tmp_path / "explorer_mpc.png"))
 
     # SIGTERM: clean exit, every tab's recording flushed into a readable file
     proc = server["proc"]

@@ -13,7 +13,6 @@ to the test's tmp folder (``cartpole.png``, ``cartpole_mpc.png``, ``pendulum_aga
 from __future__ import annotations
 
 import re
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -21,13 +20,12 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import Frame, sync_playwright
+from playwright.sync_api import Frame
+from chromium import chromium_context
 from serve_process import get_json, wait_for
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 #: the drawn charts: y axis title and the number of finite points of their series, per chart
 CHARTS = """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(e => e.chart).map(c =>
@@ -71,82 +69,75 @@ def _blankness(path: Path) -> tuple[float, int]:
 def test_cartpole_in_chromium_and_back(start_explorer, tmp_path: Path) -> None:
     server = start_explorer(recordings="off")
     url = server.url
-    chromium = shutil.which("chromium")
-    assert chromium, "Debian's chromium is needed: apt-get install -y chromium"
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=chromium, headless=True,
-                                                   args=CHROMIUM_FLAGS, viewport={"width": 1600, "height": 1000})
-        try:
-            page = ctx.new_page()
-            page.goto(url + "/")
-            wait_for("the pendulum's first identification", lambda: _tab(url)["identify_count"] >= 1, timeout=120)
-            page.wait_for_function("document.getElementById('viser').src.includes('/viser/')", timeout=30_000)
-            frame = page.locator("#viser").element_handle().content_frame()
-            assert frame is not None
-            frame.wait_for_function("() => !!window.__viserTestpoints?.uplots", timeout=60_000)
-            wait_for("the pendulum's plots", lambda: _charts(frame).get("N·m", 0) > 0, timeout=60)
-            assert "x (m)" not in _charts(frame)
+    with chromium_context(tmp_path / "profile", 1600, 1000) as ctx:
+        page = ctx.new_page()
+        page.goto(url + "/")
+        wait_for("the pendulum's first identification", lambda: _tab(url)["identify_count"] >= 1, timeout=120)
+        page.wait_for_function("document.getElementById('viser').src.includes('/viser/')", timeout=30_000)
+        frame = page.locator("#viser").element_handle().content_frame()
+        assert frame is not None
+        frame.wait_for_function("() => !!window.__viserTestpoints?.uplots", timeout=60_000)
+        wait_for("the pendulum's plots", lambda: _charts(frame).get("N·m", 0) > 0, timeout=60)
+        assert "x (m)" not in _charts(frame)
 
-            # -- the cart-pole: its plots drawn, the pendulum's gone, the 3-D view drawn
-            _pick_system(frame, "cart-pole")
-            wait_for("the cart-pole's identification", lambda: _cartpole(url)["view"].get("cartpole_plots_drawn"),
-                     timeout=60)
-            wait_for("the cart-pole's x plots drawn", lambda: _charts(frame).get("x (m)", 0) > 60, timeout=30)
-            charts = _charts(frame)
-            assert "N·m" not in charts and charts.get("F (N)", 0) >= 60, charts
-            assert _tab(url)["system"] == "cartpole"
-            time.sleep(1.0)
-            page.screenshot(path=str(tmp_path / "cartpole.png"))
-            frame.locator("canvas").first.screenshot(path=str(tmp_path / "canvas.png"))
-            std, colours = _blankness(tmp_path / "canvas.png")
-            assert std > 5.0 and colours > 50, f"the cart-pole's 3-D view looks blank: std {std:.1f}, {colours} colours"
+        # -- the cart-pole: its plots drawn, the pendulum's gone, the 3-D view drawn
+        _pick_system(frame, "cart-pole")
+        wait_for("the cart-pole's identification", lambda: _cartpole(url)["view"].get("cartpole_plots_drawn"),
+                 timeout=60)
+        wait_for("the cart-pole's x plots drawn", lambda: _charts(frame).get("x (m)", 0) > 60, timeout=30)
+        charts = _charts(frame)
+        assert "N·m" not in charts and charts.get("F (N)", 0) >= 60, charts
+        assert _tab(url)["system"] == "cartpole"
+        time.sleep(1.0)
+        page.screenshot(path=str(tmp_path / "cartpole.png"))
+        frame.locator("canvas").first.screenshot(path=str(tmp_path / "canvas.png"))
+        std, colours = _blankness(tmp_path / "canvas.png")
+        assert std > 5.0 and colours > 50, f"the cart-pole's 3-D view looks blank: std {std:.1f}, {colours} colours"
 
-            # -- a slider (the first one now is the cart-pole's g): identified again and redrawn
-            slider = frame.locator("[role=slider]").first
-            slider.focus()
-            ms = []
-            for k in range(3):  # timed in the browser, as tests/test_lecture_browser.py times the pendulum's
-                frame.evaluate(f"""() => {{ const c = ({FIND_THETA})(); const before = c.data;
-                    window.__dt = undefined; const t0 = performance.now();
-                    (function poll() {{ if (c.data !== before) window.__dt = performance.now() - t0;
-                                        else requestAnimationFrame(poll); }})(); }}""")
-                slider.press("ArrowRight")
-                frame.wait_for_function("() => window.__dt !== undefined", timeout=30_000)
-                ms.append(frame.evaluate("() => window.__dt"))
-                g = round(9.8 + 0.1 * (k + 1), 6)
-                wait_for(f"the cart-pole identified at g = {g}", lambda: _cartpole(url)["view"].get("identify_shown_g")
-                         == pytest.approx(g) and not _cartpole(url)["busy"], timeout=60)
-            print(f"\nbrowser: cart-pole slider -> θ plot redrawn: median {np.median(ms):.0f} ms, max {np.max(ms):.0f} ms "
-                  f"over {len(ms)} key presses")
-            assert _cartpole(url)["params"]["g"] == pytest.approx(10.1)
+        # -- a slider (the first one now is the cart-pole's g): identified again and redrawn
+        slider = frame.locator("[role=slider]").first
+        slider.focus()
+        ms = []
+        for k in range(3):  # timed in the browser, as tests/test_lecture_browser.py times the pendulum's
+            frame.evaluate(f"""() => {{ const c = ({FIND_THETA})(); const before = c.data;
+                window.__dt = undefined; const t0 = performance.now();
+                (function poll() {{ if (c.data !== before) window.__dt = performance.now() - t0;
+                                    else requestAnimationFrame(poll); }})(); }}""")
+            slider.press("ArrowRight")
+            frame.wait_for_function("() => window.__dt !== undefined", timeout=30_000)
+            ms.append(frame.evaluate("() => window.__dt"))
+            g = round(9.8 + 0.1 * (k + 1), 6)
+            wait_for(f"the cart-pole identified at g = {g}", lambda: _cartpole(url)["view"].get("identify_shown_g")
+                     == pytest.approx(g) and not _cartpole(url)["busy"], timeout=60)
+        print(f"\nbrowser: cart-pole slider -> θ plot redrawn: median {np.median(ms):.0f} ms, max {np.max(ms):.0f} ms "
+              f"over {len(ms)} key presses")
+        assert _cartpole(url)["params"]["g"] == pytest.approx(10.1)
 
-            # -- the swing-up streams
-            t_click = time.perf_counter()
-            frame.get_by_role("button", name=re.compile(r"Run MPC \(cart-pole")).click()
-            wait_for("a controlled step streamed", lambda: (_cartpole(url)["view"].get("mpc_stream_step") or 0) > 31,
-                     timeout=60, interval=0.05)
-            first = time.perf_counter() - t_click
-            assert _cartpole(url)["mpc_count"] == 0  # streamed while it runs, not after
-            wait_for("the streamed steps drawn", lambda: frame.get_by_text(re.compile(r"step \d+ / 500")).count() > 0,
-                     timeout=20)
-            time.sleep(1.0)
-            page.screenshot(path=str(tmp_path / "cartpole_mpc.png"))
-            print(f"browser: a controlled cart-pole step (> 30) streamed {first:.2f} s after the click")
+        # -- the swing-up streams
+        t_click = time.perf_counter()
+        frame.get_by_role("button", name=re.compile(r"Run MPC \(cart-pole")).click()
+        wait_for("a controlled step streamed", lambda: (_cartpole(url)["view"].get("mpc_stream_step") or 0) > 31,
+                 timeout=60, interval=0.05)
+        first = time.perf_counter() - t_click
+        assert _cartpole(url)["mpc_count"] == 0  # streamed while it runs, not after
+        wait_for("the streamed steps drawn", lambda: frame.get_by_text(re.compile(r"step \d+ / 500")).count() > 0,
+                 timeout=20)
+        time.sleep(1.0)
+        page.screenshot(path=str(tmp_path / "cartpole_mpc.png"))
+        print(f"browser: a controlled cart-pole step (> 30) streamed {first:.2f} s after the click")
 
-            # -- back to the pendulum: its plots again, its slider still identifies
-            _pick_system(frame, "pendulum")
-            wait_for("the pendulum shown", lambda: _tab(url)["system"] == "pendulum", timeout=30)
-            wait_for("the pendulum's plots again", lambda: (lambda c: c.get("N·m", 0) > 0 and "x (m)" not in c)(
-                _charts(frame)), timeout=30)
-            g0 = _tab(url)["params"]["g"]
-            pendulum_slider = frame.locator("[role=slider]").first
-            pendulum_slider.focus()
-            pendulum_slider.press("ArrowRight")
-            wait_for("the pendulum identified again", lambda: abs(_tab(url).get("identify", {}).get("g", 0) - (g0 + 0.1))
-                     < 1e-6, timeout=60)
-            assert _cartpole(url)["params"]["g"] == pytest.approx(10.1)
-            time.sleep(1.0)
-            page.screenshot(path=str(tmp_path / "pendulum_again.png"))
-        finally:
-            ctx.close()
+        # -- back to the pendulum: its plots again, its slider still identifies
+        _pick_system(frame, "pendulum")
+        wait_for("the pendulum shown", lambda: _tab(url)["system"] == "pendulum", timeout=30)
+        wait_for("the pendulum's plots again", lambda: (lambda c: c.get("N·m", 0) > 0 and "x (m)" not in c)(
+            _charts(frame)), timeout=30)
+        g0 = _tab(url)["params"]["g"]
+        pendulum_slider = frame.locator("[role=slider]").first
+        pendulum_slider.focus()
+        pendulum_slider.press("ArrowRight")
+        wait_for("the pendulum identified again", lambda: abs(_tab(url).get("identify", {}).get("g", 0) - (g0 + 0.1))
+                 < 1e-6, timeout=60)
+        assert _cartpole(url)["params"]["g"] == pytest.approx(10.1)
+        time.sleep(1.0)
+        page.screenshot(path=str(tmp_path / "pendulum_again.png"))
     assert server.stop() is not None

@@ -10,19 +10,17 @@ not read in their own grey series.
 from __future__ import annotations
 
 import re
-import shutil
 from pathlib import Path
 from typing import Any
 
 import pytest
-from playwright.sync_api import Frame, sync_playwright
+from playwright.sync_api import Frame
 
+from chromium import chromium_context
 from serve_process import get_json, wait_for
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 LABEL = "window length N (steps)"
 #: the slider whose row carries LABEL: marked so playwright can find it
 MARK_SLIDER = """(label) => { const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
@@ -60,41 +58,34 @@ def _viser_frame(page: Any) -> Frame:
 def test_the_slider_moves_the_window_length_and_the_readout(start_explorer, tmp_path: Path) -> None:
     server = start_explorer(recordings="off")
     url = server.url
-    chromium = shutil.which("chromium")
-    assert chromium, "Debian's chromium is needed: apt-get install -y chromium"
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=chromium, headless=True,
-                                                   args=CHROMIUM_FLAGS, viewport={"width": 1200, "height": 900})
-        try:
-            page = ctx.new_page()
-            page.goto(url + "/")
-            full = wait_for("the first identification", lambda: _identified(url, 30), timeout=120)["identify"]
-            frame = _viser_frame(page)
-            frame.locator("p", has_text=re.compile(r"identified from the last 30 of 30 steps")).first.wait_for(
-                timeout=30_000)
-            assert frame.evaluate(UNREAD_POINTS, "window, not read") == 0  # all 30 steps read
+    with chromium_context(tmp_path / "profile", 1200, 900) as ctx:
+        page = ctx.new_page()
+        page.goto(url + "/")
+        full = wait_for("the first identification", lambda: _identified(url, 30), timeout=120)["identify"]
+        frame = _viser_frame(page)
+        frame.locator("p", has_text=re.compile(r"identified from the last 30 of 30 steps")).first.wait_for(
+            timeout=30_000)
+        assert frame.evaluate(UNREAD_POINTS, "window, not read") == 0  # all 30 steps read
 
-            frame.wait_for_function(f"() => ({MARK_SLIDER})({LABEL!r})", timeout=30_000)
-            slider = frame.locator("[data-test=window-length]")
-            assert slider.get_attribute("aria-valuemax") == "30" and slider.get_attribute("aria-valuenow") == "30"
-            slider.focus()
-            slider.press("Home")  # to the smallest window: 1 step
-            one = wait_for("the identification from 1 step", lambda: _identified(url, 1), timeout=60)
-            assert one["params"]["window_length"] == 1 and one["params"]["g"] == pytest.approx(10.0)
-            width = one["identify"]["posterior_width"]
-            assert width > 3 * full["posterior_width"], (width, full["posterior_width"])
-            readout = frame.locator("p", has_text=re.compile(r"identified from the last 1 of 30 steps")).first
-            readout.wait_for(timeout=30_000)
-            assert f"{width:.3f}" in (readout.text_content() or "")
-            # the chart draws the 29 steps (and the one they meet) the model did not read
-            frame.wait_for_function(f"() => ({UNREAD_POINTS})('window, not read') >= 29", timeout=30_000)
+        frame.wait_for_function(f"() => ({MARK_SLIDER})({LABEL!r})", timeout=30_000)
+        slider = frame.locator("[data-test=window-length]")
+        assert slider.get_attribute("aria-valuemax") == "30" and slider.get_attribute("aria-valuenow") == "30"
+        slider.focus()
+        slider.press("Home")  # to the smallest window: 1 step
+        one = wait_for("the identification from 1 step", lambda: _identified(url, 1), timeout=60)
+        assert one["params"]["window_length"] == 1 and one["params"]["g"] == pytest.approx(10.0)
+        width = one["identify"]["posterior_width"]
+        assert width > 3 * full["posterior_width"], (width, full["posterior_width"])
+        readout = frame.locator("p", has_text=re.compile(r"identified from the last 1 of 30 steps")).first
+        readout.wait_for(timeout=30_000)
+        assert f"{width:.3f}" in (readout.text_content() or "")
+        # the chart draws the 29 steps (and the one they meet) the model did not read
+        frame.wait_for_function(f"() => ({UNREAD_POINTS})('window, not read') >= 29", timeout=30_000)
 
-            slider.press("ArrowRight")
-            two = wait_for("the identification from 2 steps", lambda: _identified(url, 2), timeout=60)
-            assert two["identify"]["pred_theta"] != one["identify"]["pred_theta"]
-            frame.locator("p", has_text=re.compile(r"identified from the last 2 of 30 steps")).first.wait_for(
-                timeout=30_000)
-            page.screenshot(path=str(tmp_path / "window_length_2.png"))
-        finally:
-            ctx.close()
+        slider.press("ArrowRight")
+        two = wait_for("the identification from 2 steps", lambda: _identified(url, 2), timeout=60)
+        assert two["identify"]["pred_theta"] != one["identify"]["pred_theta"]
+        frame.locator("p", has_text=re.compile(r"identified from the last 2 of 30 steps")).first.wait_for(
+            timeout=30_000)
+        page.screenshot(path=str(tmp_path / "window_length_2.png"))
     assert server.stop() is not None
