@@ -362,6 +362,8 @@ def test_record_cli_bad_input_prints_one_error_and_writes_nothing(tmp_path, chec
         (["--l", "nan", "--out", str(out)], "parameter l"),
         (["--model", str(tmp_path / "no-model"), "--out", str(out)], "cannot load the model"),
         (["--solver", "magic", "--model", str(checkpoint), "--out", str(out)], "unknown solver"),
+        (["--mpc", "--excitation-steps", "31", "--model", str(checkpoint), "--out", str(out)], "--excitation-steps"),
+        (["--system", "cartpole", "--excitation-steps", "5", "--out", str(out)], "--excitation-steps"),
     ]
     for args, message in cases:
         done = CliRunner().invoke(cli, ["record", "--no-camera", *args])
@@ -370,6 +372,19 @@ def test_record_cli_bad_input_prints_one_error_and_writes_nothing(tmp_path, chec
         assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
         assert done.exception is None or isinstance(done.exception, SystemExit)
     assert out.read_bytes() == b"old"
+
+
+def test_record_cli_acts_after_the_excitation_steps_it_is_given(tmp_path, checkpoint):
+    out = tmp_path / "k5.rrd"
+    done = _cli("record", "--g", "8.5", "--m", "1.3", "--l", "0.8", "--seed", "3", "--samples", "0", "--no-camera",
+                "--mpc", "--mpc-steps", "36", "--excitation-steps", "5", "--model", str(checkpoint), "--out", str(out),
+                cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    expected = run_mpc(Predictor(load_checkpoint(checkpoint)), MujocoPendulumSim(), seed=3, steps=36,
+                       excitation_steps=5, **PARAMS)
+    assert expected.excitation_steps == 5 and np.isfinite(expected.plans_torque[5:]).all() and np.isnan(expected.plans_torque[:5]).all()
+    _, theta = _series(_store(out), L.MPC_THETA, L.MPC_STEP)  # the CLI's closed loop is the library's, from step 5
+    np.testing.assert_allclose(theta, expected.states[:, 0])
 
 
 def test_a_session_recording_places_runs_side_by_side(tmp_path, identify_result, mpc_result):

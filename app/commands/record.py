@@ -4,7 +4,7 @@ Example: ``vcnode-app record --g 9.81 --m 1.0 --l 1.0 --seed 0 --mpc --out run.r
 ``vcnode-app view run.rrd``. ``--system cartpole`` records the cart-pole instead (its parameters
 ``--g --m-cart --m-pole --l``, ``l`` the pole's half-length; :mod:`app.commands.record_cartpole`).
 The pendulum's identify-and-predict run (and with ``--mpc`` the swing-up,
-its first 30 steps excited by ``--excitation``, and the same swing-up solved with the true
+its first ``--excitation-steps`` (30) steps excited by ``--excitation``, and the same swing-up solved with the true
 dynamics, iLQR on the true g, m, l, each with a progress bar on stderr) is computed first;
 only then is ``--out`` written. A file with ``--mpc`` opens on the MPC tab and its timeline;
 the eigenvalue view is zoomed to hold λ* and the true pair. The last line says the outcome:
@@ -63,6 +63,9 @@ def register(cli: typer.Typer) -> None:
         excitation: Optional[str] = typer.Option(None, help="Excitation of --mpc's first 30 steps (pendulum): pump "
                                                             "(energy pumping, the default) or perlin (the seed's "
                                                             "Perlin torques)."),
+        excitation_steps: Optional[int] = typer.Option(
+            None, "--excitation-steps", help="Steps of that excitation before --mpc's MPC acts (pendulum): 1-30, "
+                                             "default 30; below 30 it identifies from the window it has, which grows."),
         model: Optional[Path] = typer.Option(None, help="Checkpoint folder (default: the shipped MuJoCo-pendulum "
                                                         "model; for the cart-pole mujoco-cartpole-vcnodeti)."),
         samples: int = typer.Option(16, min=0, max=64, help="Posterior samples for the band and the eigenvalue cloud."),
@@ -89,7 +92,8 @@ def register(cli: typer.Typer) -> None:
         if system not in SYSTEMS:
             bad_argument(f"unknown system {system!r}; choose one of {', '.join(SYSTEMS)}", "--system")
         other = "cartpole" if system == "pendulum" else "pendulum"
-        for name, value in (("--m", m), ("--excitation", excitation)) if system == "cartpole" else \
+        for name, value in (("--m", m), ("--excitation", excitation), ("--excitation-steps", excitation_steps)) \
+                if system == "cartpole" else \
                 (("--m-cart", m_cart), ("--m-pole", m_pole)):
             if value is not None:
                 bad_argument(f"is an option of --system {other}, not of {system}", name)
@@ -112,6 +116,11 @@ def register(cli: typer.Typer) -> None:
         m = 1.0 if m is None else m
         excitation = "pump" if excitation is None else excitation
         mpc_steps = 200 if mpc_steps is None else mpc_steps
+        from app.scenario import DEFAULT_EXCITATION_STEPS
+
+        excitation_steps = DEFAULT_EXCITATION_STEPS if excitation_steps is None else excitation_steps
+        if not 1 <= excitation_steps <= 30:
+            bad_argument(f"must be within 1-30 (the identification window), got {excitation_steps}", "--excitation-steps")
         if not 31 <= mpc_steps <= 400:
             bad_argument(f"the pendulum's swing-up takes 31 to 400 steps, got {mpc_steps}", "--mpc-steps")
         from vcnode.systems.mujoco_pendulum import check_params
@@ -156,10 +165,11 @@ def register(cli: typer.Typer) -> None:
 
                 with tqdm(total=mpc_steps, desc="swing-up", unit="step", file=sys.stderr) as bar:
                     mpc_result = run_mpc(predictor, sim, g, m, l, seed=seed, steps=mpc_steps, excitation=excitation,
-                                         on_progress=lambda _p: bar.update(1))
+                                         on_progress=lambda _p: bar.update(1), excitation_steps=excitation_steps)
                 with tqdm(total=mpc_steps, desc="true dynamics (iLQR)", unit="step", file=sys.stderr) as bar:
                     mpc_result.reference = run_reference(sim, g, m, l, seed=seed, steps=mpc_steps,
-                                                         excitation=excitation, on_step=lambda _t: bar.update(1))
+                                                         excitation=excitation, on_step=lambda _t: bar.update(1),
+                                                         excitation_steps=excitation_steps)
         except ValueError as exc:
             fail(str(exc))
         import numpy as np
@@ -174,7 +184,7 @@ def register(cli: typer.Typer) -> None:
 
         run_info = {
             "g": g, "m": m, "l": l, "seed": seed, "solver": solver, "samples": samples,
-            "model": str(model_dir), "mpc": mpc, "excitation": excitation,
+            "model": str(model_dir), "mpc": mpc, "excitation": excitation, "excitation_steps": excitation_steps,
             "command": shlex.join(["vcnode-app", *sys.argv[1:]]),
             "card": loaded.card,
         }
