@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from playwright.sync_api import BrowserContext, sync_playwright
+from playwright.sync_api import BrowserContext, Frame, Page, sync_playwright
 
 #: headless, and nothing that reaches outside 127.0.0.1
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -27,3 +27,12 @@ def chromium_context(profile: Path, width: int, height: int) -> Iterator[Browser
             yield ctx
         finally:
             ctx.close()
+
+
+def viser_frame(page: Page) -> Frame:
+    """The explorer page's iframe once it shows viser's client (served at /viser/)."""
+    page.wait_for_function("document.getElementById('viser').src.includes('/viser/')", timeout=30_000)
+    frame = page.locator("#viser").element_handle().content_frame()
+    assert frame is not None
+    frame.wait_for_function("() => location.pathname === '/viser/' && !!window.__viserTestpoints", timeout=60_000)
+    return frame

@@ -58,3 +58,16 @@ def wait_for(what: str, check: Callable[[], Any], timeout: float = 90.0, interva
             return value
         time.sleep(interval)
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def stop_and_read_recording(proc: subprocess.Popen, recordings: Path) -> Any:
+    """SIGTERM the server ``proc`` (it flushes its tab's recording), check it exits cleanly, and
+    return the one ``.rrd`` in ``recordings`` as a Rerun chunk store."""
+    import signal
+
+    from rerun.chunk import RrdReader
+
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 0
+    (path,) = sorted(Path(recordings).glob("*.rrd"))
+    return RrdReader(str(path)).stream().collect()

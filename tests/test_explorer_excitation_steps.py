@@ -10,7 +10,6 @@ whole windows, for the refusal), the real MuJoCo simulator and the real latent M
 from __future__ import annotations
 
 import math
-import signal
 from pathlib import Path
 
 import httpx
@@ -19,7 +18,7 @@ import pytest
 
 from app import views
 from app.scenario import DEFAULT_EXCITATION_STEPS, run_mpc, swing_up_controller
-from serve_process import get_json, wait_for
+from serve_process import get_json, stop_and_read_recording, wait_for
 from viser_wire import ViserClient
 from vcnode.models.posterior_width import growing_window_widths
 
@@ -254,15 +253,9 @@ def test_the_tab_control_sets_k_refuses_streams_and_records(server) -> None:
         client.close()
 
     # the tab's recording: plans from step 1 of the swing-up on (the server flushes it on SIGTERM)
-    proc = server.proc
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) == 0
-    from rerun.chunk import RrdReader
-
     from vcnode.recording import layout as L
 
-    (path,) = sorted(server.recordings.glob("*.rrd"))
-    store = RrdReader(str(path)).stream().collect()
+    store = stop_and_read_recording(server.proc, server.recordings)
     df = store.reader(index=L.MPC_STEP, contents=L.MPC_PLAN_THETA).to_pandas()
     column = next(c for c in df.columns if c.startswith(L.MPC_PLAN_THETA))
     steps = sorted(df[df[column].notna()][L.MPC_STEP].astype(int).tolist())

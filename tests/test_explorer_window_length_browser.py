@@ -14,9 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from playwright.sync_api import Frame
 
-from chromium import chromium_context
+from chromium import chromium_context, viser_frame
 from serve_process import get_json, wait_for
 
 pytestmark = pytest.mark.browser
@@ -47,13 +46,6 @@ def _identified(url: str, n: int) -> dict[str, Any] | None:
     return s if s.get("identify", {}).get("window_length") == n and not s["busy"] else None
 
 
-def _viser_frame(page: Any) -> Frame:
-    page.wait_for_function("document.getElementById('viser').src.includes('/viser/')", timeout=30_000)
-    frame = page.locator("#viser").element_handle().content_frame()
-    assert frame is not None
-    frame.wait_for_function("() => location.pathname === '/viser/' && !!window.__viserTestpoints", timeout=60_000)
-    return frame
-
 
 def test_the_slider_moves_the_window_length_and_the_readout(start_explorer, tmp_path: Path) -> None:
     server = start_explorer(recordings="off")
@@ -62,7 +54,7 @@ def test_the_slider_moves_the_window_length_and_the_readout(start_explorer, tmp_
         page = ctx.new_page()
         page.goto(url + "/")
         full = wait_for("the first identification", lambda: _identified(url, 30), timeout=120)["identify"]
-        frame = _viser_frame(page)
+        frame = viser_frame(page)
         frame.locator("p", has_text=re.compile(r"identified from the last 30 of 30 steps")).first.wait_for(
             timeout=30_000)
         assert frame.evaluate(UNREAD_POINTS, "window, not read") == 0  # all 30 steps read

@@ -11,14 +11,13 @@ slider works is checked there).
 from __future__ import annotations
 
 import math
-import signal
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 
-from serve_process import get_json, wait_for
+from serve_process import get_json, stop_and_read_recording, wait_for
 from viser_wire import ViserClient
 
 pytestmark = pytest.mark.server
@@ -127,15 +126,9 @@ def test_a_tab_slider_re_identifies_refuses_streams_and_records(default_server) 
         client.close()
 
     # the tab's recording holds the 200 widths (the server flushes it on SIGTERM)
-    proc = default_server.proc
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) == 0
-    from rerun.chunk import RrdReader
-
     from vcnode.recording import layout as L
 
-    (path,) = sorted(default_server.recordings.glob("*.rrd"))
-    store = RrdReader(str(path)).stream().collect()
+    store = stop_and_read_recording(default_server.proc, default_server.recordings)
     df = store.reader(index=L.MPC_STEP, contents=L.MPC_POSTERIOR_WIDTH).to_pandas()
     column = f"{L.MPC_POSTERIOR_WIDTH}:Scalars:scalars"
     values = [v[0] for v in df[df[column].notna()][column]]

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 from playwright.sync_api import Frame
-from chromium import chromium_context
+from chromium import chromium_context, viser_frame
 from serve_process import get_json, wait_for
 
 pytestmark = pytest.mark.browser
@@ -61,14 +61,6 @@ def _session(url: str) -> dict[str, Any]:
     assert len(sessions) <= 1, sessions
     return sessions[0] if sessions else {"identify_count": 0, "view": {}, "busy": True, "mpc_count": 0}
 
-
-def _viser_frame(page: Any) -> Frame:
-    """The iframe's frame once it shows viser's client (served by the explorer at /viser/)."""
-    page.wait_for_function("document.getElementById('viser').src.includes('/viser/')", timeout=30_000)
-    frame = page.locator("#viser").element_handle().content_frame()
-    assert frame is not None
-    frame.wait_for_function("() => location.pathname === '/viser/' && !!window.__viserTestpoints", timeout=60_000)
-    return frame
 
 
 def _boxes(frame: Frame) -> dict[str, dict[str, float] | None]:
@@ -134,7 +126,7 @@ def test_lecture_layout_keys_stream_and_stale(start_explorer, tmp_path: Path) ->
         page.goto(url + "/")
         assert "lecture" in page.evaluate("document.body.className")  # ≥ 1400 px: the page folds its sidebar
         wait_for("the first identification", lambda: _session(url)["identify_count"] >= 1, timeout=120)
-        frame = _viser_frame(page)
+        frame = viser_frame(page)
         offset = page.locator("#viser").bounding_box()
         assert offset is not None
 
